@@ -1,0 +1,1 @@
+"""Agents: one per file, each with its default config and loss functions."""

@@ -1,0 +1,1 @@
+"""ROS 2 edge of the policy: the policy_node and its message conversion."""

@@ -1,0 +1,1 @@
+"""MuJoCo (OGBench) simulation behind ROS topics."""
