@@ -1,0 +1,1 @@
+"""Offline OGBench data: generation, loading with validation, goal and subgoal sampling."""

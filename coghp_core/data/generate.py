@@ -1,0 +1,424 @@
+"""Generate an OGBench dataset locally, with OGBench's own published procedure and oracles, so that no
+download is needed. Writes DIR/ENV.npz (train) and DIR/ENV-val.npz (validation, a tenth as many
+episodes) in OGBench's file format; `ogbench.make_env_and_datasets(ENV, dataset_dir=DIR)` then loads
+them offline. Point-mass mazes follow the BFS oracle with N(0, 0.5) action noise; manipulation
+datasets use OGBench's scripted oracles (PlanOracle for play, MarkovOracle for noisy). Output is
+deterministic for a given seed. Manipulation is slow (about 780 env steps/s for cube on one core):
+use --episodes for a quick, smaller dataset.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import secrets
+import time
+import zipfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import gymnasium
+import numpy as np
+import ogbench  # noqa: F401  (registers the OGBench environments with gymnasium)
+from tqdm import tqdm
+
+from coghp_core.errors import ConfigError, DatasetError
+
+
+@dataclass(frozen=True)
+class Procedure:
+    """How OGBench builds one dataset (its `data_gen_scripts` commands)."""
+
+    env_id: str  # gymnasium id of the environment that collects the data
+    kind: str  # 'navigate' / 'stitch' (mazes), 'play' / 'noisy' (manipulation)
+    episodes: int  # train episodes; validation gets a tenth
+    episode_steps: int
+
+
+def _procedures() -> dict[str, Procedure]:
+    table: dict[str, Procedure] = {}
+    for size in ("medium", "large", "giant"):
+        env_id = f"pointmaze-{size}-v0"
+        navigate = (500, 2001) if size == "giant" else (1000, 1001)
+        table[f"pointmaze-{size}-navigate-v0"] = Procedure(env_id, "navigate", *navigate)
+        table[f"pointmaze-{size}-stitch-v0"] = Procedure(env_id, "stitch", 5000, 201)
+    cube_episodes = {"single": 1000, "double": 1000, "triple": 3000, "quadruple": 5000}
+    for count, episodes in cube_episodes.items():
+        for kind in ("play", "noisy"):
+            table[f"cube-{count}-{kind}-v0"] = Procedure(f"cube-{count}-v0", kind, episodes, 1001)
+    for kind in ("play", "noisy"):
+        table[f"scene-{kind}-v0"] = Procedure("scene-v0", kind, 1000, 1001)
+    puzzle_episodes = {"3x3": 1000, "4x4": 1000, "4x5": 3000, "4x6": 5000}
+    for grid, episodes in puzzle_episodes.items():
+        for kind in ("play", "noisy"):
+            table[f"puzzle-{grid}-{kind}-v0"] = Procedure(f"puzzle-{grid}-v0", kind, episodes, 1001)
+    return table
+
+
+PROCEDURES = _procedures()
+SUPPORTED = tuple(PROCEDURES)
+
+MAZE_ACTION_NOISE = 0.5
+STITCH_GOAL_DISTANCE = 4  # BFS cells between a stitch episode's start and goal
+PLAN_NOISE, PLAN_NOISE_SMOOTHING = 0.1, 0.5
+MARKOV_MIN_NORM, MARKOV_NOISE = 0.4, 0.1
+# Noisy datasets take a uniformly random action this often; puzzles more often (OGBench's commands).
+P_RANDOM_ACTION = {"cube": 0.1, "scene": 0.1, "puzzle": 0.2}
+
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member timestamps: same seed -> same bytes
+
+
+def procedure(env_name: str) -> Procedure:
+    """OGBench's generation procedure for a dataset name; DatasetError if it is not generatable."""
+    try:
+        return PROCEDURES[env_name]
+    except KeyError:
+        raise DatasetError(
+            f"cannot generate {env_name!r}: supported datasets are {', '.join(SUPPORTED)}"
+        ) from None
+
+
+def generate(
+    env_name: str,
+    out_dir: str | Path,
+    episodes: int | None = None,
+    seed: int = 0,
+    show_progress: bool = True,
+    *,
+    max_episode_steps: int | None = None,
+) -> tuple[Path, Path]:
+    """Generate `out_dir/<env_name>.npz` and `out_dir/<env_name>-val.npz`; returns (train, val) paths.
+
+    `episodes` is the number of train episodes (default: OGBench's count); validation gets a tenth,
+    at least one. `max_episode_steps` overrides OGBench's episode length, for smoke tests only.
+    """
+    proc = procedure(env_name)
+    n_train = proc.episodes if episodes is None else int(episodes)
+    steps = proc.episode_steps if max_episode_steps is None else int(max_episode_steps)
+    if n_train < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {n_train}")
+    if steps < 2:
+        raise ConfigError(f"episode length must be at least 2 steps, got {steps}")
+    n_val = max(1, n_train // 10)
+
+    out = Path(out_dir).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    train_path, val_path = out / f"{env_name}.npz", out / f"{env_name}-val.npz"
+
+    collect = _collect_maze if proc.kind in ("navigate", "stitch") else _collect_manipulation
+    # The oracles and the maze reset draw from NumPy's global RNG; seed it and put the caller's back.
+    with _global_numpy_seed(seed):
+        env = gymnasium.make(proc.env_id, **_env_kwargs(proc), max_episode_steps=steps)
+        try:
+            env.action_space.seed(seed)  # the maze reset takes a few random steps from it
+            progress = tqdm(total=n_train + n_val, unit="ep", desc=env_name, disable=not show_progress)
+            with progress:
+                episodes_data = collect(env, proc, n_train + n_val, seed, progress)
+        finally:
+            env.close()
+
+    train = _concatenate(episodes_data[:n_train])
+    val = _concatenate(episodes_data[n_train:])
+    _write_npz_atomically([(val_path, val), (train_path, train)])
+    return train_path, val_path
+
+
+def _env_kwargs(proc: Procedure) -> dict[str, Any]:
+    # Data collection never ends an episode at the goal: the goal is resampled and the robot keeps going.
+    kwargs: dict[str, Any] = {"terminate_at_goal": False}
+    if proc.kind in ("play", "noisy"):
+        kwargs["mode"] = "data_collection"  # manipulation envs then expose set_new_target()
+    return kwargs
+
+
+@contextmanager
+def _global_numpy_seed(seed: int) -> Iterator[None]:
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+class _EpisodeBuffer:
+    """Fixed-capacity per-episode arrays, allocated on the first step once the shapes are known."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.length = 0
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def add(self, **values: Any) -> None:
+        if self.length >= self.capacity:
+            raise RuntimeError("episode ran past its step limit; the TimeLimit wrapper did not end it")
+        for key, value in values.items():
+            value = np.asarray(value)
+            if key not in self.arrays:
+                dtype = _DTYPES.get(key, np.float32)
+                self.arrays[key] = np.zeros((self.capacity, *value.shape), dtype=dtype)
+            self.arrays[key][self.length] = value
+        self.length += 1
+
+    def finish(self) -> dict[str, np.ndarray]:
+        return {key: array[: self.length] for key, array in self.arrays.items()}
+
+
+# OGBench's own files: bool terminals, integer button states, float32 everything else.
+_DTYPES = {"terminals": np.bool_, "button_states": np.int64}
+
+
+def _concatenate(episodes: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    return {key: np.concatenate([ep[key] for ep in episodes]) for key in episodes[0]}
+
+
+# --- point-mass mazes (OGBench's generate_locomaze procedure) ---------------------------------------
+
+
+def _maze_cells(maze_map: np.ndarray) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """All free cells, and the 'vertex' cells: free cells that are not the middle of a straight hallway."""
+    free, vertices = [], []
+    rows, cols = maze_map.shape
+    for i in range(1, rows - 1):  # the outer ring is always wall
+        for j in range(1, cols - 1):
+            if maze_map[i, j] != 0:
+                continue
+            free.append((i, j))
+            up_down_open = maze_map[i - 1, j] == 0 and maze_map[i + 1, j] == 0
+            left_right_open = maze_map[i, j - 1] == 0 and maze_map[i, j + 1] == 0
+            vertical_hallway = up_down_open and maze_map[i, j - 1] == 1 and maze_map[i, j + 1] == 1
+            horizontal_hallway = left_right_open and maze_map[i - 1, j] == 1 and maze_map[i + 1, j] == 1
+            if not (vertical_hallway or horizontal_hallway):
+                vertices.append((i, j))
+    return free, vertices
+
+
+def cells_at_distance(maze_map: np.ndarray, start: tuple[int, int], distance: int) -> list[tuple[int, int]]:
+    """Free cells exactly `distance` 4-connected moves from `start` (BFS), in discovery order."""
+    dist = {start: 0}
+    queue = collections.deque([start])
+    found = []
+    while queue:
+        i, j = queue.popleft()
+        if dist[(i, j)] == distance:
+            continue  # nothing beyond the ring we want
+        for di, dj in ((-1, 0), (0, -1), (1, 0), (0, 1)):
+            cell = (i + di, j + dj)
+            inside = 0 <= cell[0] < maze_map.shape[0] and 0 <= cell[1] < maze_map.shape[1]
+            if inside and maze_map[cell] == 0 and cell not in dist:
+                dist[cell] = dist[(i, j)] + 1
+                queue.append(cell)
+                if dist[cell] == distance:
+                    found.append(cell)
+    return found
+
+
+def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int,
+                  progress: tqdm) -> list[dict[str, np.ndarray]]:
+    maze = env.unwrapped
+    free, vertices = _maze_cells(maze.maze_map)
+    # The oracle's next cell depends only on (current cell, goal cell): memoise its BFS, which is
+    # otherwise recomputed every step and dominates the run time.
+    subgoal_cache: dict[tuple[tuple[int, int], tuple[int, int]], np.ndarray] = {}
+
+    def oracle_subgoal(xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
+        key = (maze.xy_to_ij(xy), maze.xy_to_ij(goal_xy))
+        if key not in subgoal_cache:
+            subgoal_cache[key] = maze.get_oracle_subgoal(xy, goal_xy)[0]
+        return subgoal_cache[key]
+
+    episodes = []
+    for ep in range(n_episodes):
+        init_ij = free[np.random.randint(len(free))]
+        if proc.kind == "navigate":
+            goal_ij = vertices[np.random.randint(len(vertices))]
+        else:
+            nearby = cells_at_distance(maze.maze_map, init_ij, STITCH_GOAL_DISTANCE)
+            goal_ij = nearby[np.random.randint(len(nearby))] if nearby else init_ij
+        ob, _ = env.reset(seed=seed if ep == 0 else None,
+                          options={"task_info": {"init_ij": init_ij, "goal_ij": goal_ij}})
+        buf = _EpisodeBuffer(env.spec.max_episode_steps)
+        done = False
+        while not done:
+            xy = maze.get_xy()
+            direction = oracle_subgoal(xy, maze.cur_goal_xy) - xy
+            direction = direction / (np.linalg.norm(direction) + 1e-6)
+            # A point mass's expert action is the unit direction itself.
+            action = np.clip(direction + np.random.normal(0.0, MAZE_ACTION_NOISE, 2), -1.0, 1.0)
+            next_ob, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            if info["success"] and proc.kind == "navigate":
+                maze.set_goal(goal_ij=vertices[np.random.randint(len(vertices))])
+            buf.add(observations=ob, actions=action, terminals=done,
+                    qpos=info["prev_qpos"], qvel=info["prev_qvel"])
+            ob = next_ob
+        episodes.append(buf.finish())
+        progress.update()
+    return episodes
+
+
+# --- manipulation (OGBench's generate_manipspace procedure) ----------------------------------------
+
+
+def _make_oracles(env: gymnasium.Env, proc: Procedure) -> dict[str, Any]:
+    # The oracle packages' __init__ files are empty: import the modules themselves.
+    from ogbench.manipspace.oracles.markov.button_markov import ButtonMarkovOracle
+    from ogbench.manipspace.oracles.markov.cube_markov import CubeMarkovOracle
+    from ogbench.manipspace.oracles.markov.drawer_markov import DrawerMarkovOracle
+    from ogbench.manipspace.oracles.markov.window_markov import WindowMarkovOracle
+    from ogbench.manipspace.oracles.plan.button_plan import ButtonPlanOracle
+    from ogbench.manipspace.oracles.plan.cube_plan import CubePlanOracle
+    from ogbench.manipspace.oracles.plan.drawer_plan import DrawerPlanOracle
+    from ogbench.manipspace.oracles.plan.window_plan import WindowPlanOracle
+
+    family = proc.env_id.split("-")[0]
+    if proc.kind == "noisy":
+        markov = {"env": env, "min_norm": MARKOV_MIN_NORM}
+        if family == "cube":
+            return {"cube": CubeMarkovOracle(**markov)}
+        if family == "scene":
+            return {"cube": CubeMarkovOracle(max_step=100, **markov), "button": ButtonMarkovOracle(**markov),
+                    "drawer": DrawerMarkovOracle(**markov), "window": WindowMarkovOracle(**markov)}
+        return {"button": ButtonMarkovOracle(gripper_always_closed=True, **markov)}
+    plan = {"env": env, "noise": PLAN_NOISE, "noise_smoothing": PLAN_NOISE_SMOOTHING}
+    if family == "cube":
+        return {"cube": CubePlanOracle(**plan)}
+    if family == "scene":
+        return {"cube": CubePlanOracle(**plan), "button": ButtonPlanOracle(**plan),
+                "drawer": DrawerPlanOracle(**plan), "window": WindowPlanOracle(**plan)}
+    return {"button": ButtonPlanOracle(gripper_always_closed=True, **plan)}
+
+
+def _stack_probability(env_id: str) -> float:
+    """Per-episode chance that a new cube target is on top of another cube (OGBench's values)."""
+    if "single" in env_id:
+        return 0.0
+    if "double" in env_id:
+        return np.random.uniform(0.0, 0.25)
+    if "triple" in env_id:
+        return np.random.uniform(0.05, 0.35)
+    if "quadruple" in env_id:
+        return np.random.uniform(0.1, 0.5)
+    return 0.5
+
+
+def _scene_episode_healthy(qpos: np.ndarray) -> bool:
+    """OGBench rejects scene episodes where the cube leaves the camera's view (unless in the drawer)."""
+    block = qpos[:, 14:17]
+    too_far_right = (block[:, 1] >= 0.29).any()
+    too_far_left = ((block[:, 1] <= -0.3) & ((block[:, 2] < 0.06) | (block[:, 2] > 0.08))).any()
+    return not (too_far_right or too_far_left)
+
+
+def _collect_manipulation(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int,
+                          progress: tqdm) -> list[dict[str, np.ndarray]]:
+    oracles = _make_oracles(env, proc)
+    family = proc.env_id.split("-")[0]
+    p_random = P_RANDOM_ACTION[family] if proc.kind == "noisy" else 0.0
+    has_buttons = hasattr(env.unwrapped, "_cur_button_states")
+    episodes: list[dict[str, np.ndarray]] = []
+    first_reset = True
+    while len(episodes) < n_episodes:
+        ob, info = env.reset(seed=seed if first_reset else None)
+        first_reset = False
+        p_stack = _stack_probability(proc.env_id)
+        xi = np.random.uniform(0.0, MARKOV_NOISE) if proc.kind == "noisy" else 0.0
+        oracle = oracles[info["privileged/target_task"]]
+        oracle.reset(ob, info)
+        buf = _EpisodeBuffer(env.spec.max_episode_steps)
+        done = False
+        while not done:
+            if p_random > 0 and np.random.rand() < p_random:
+                # Same distribution as env.action_space.sample(), but seeded: these envs build a fresh,
+                # unseeded Box on every action_space access.
+                action = np.random.uniform(-1.0, 1.0, size=env.action_space.shape)
+            else:
+                action = np.asarray(oracle.select_action(ob, info), dtype=np.float64)
+                if proc.kind == "noisy":
+                    # Per-episode noise scale, larger on yaw and gripper as in OGBench.
+                    action = action + np.random.normal(0.0, [xi, xi, xi, xi * 3, xi * 10])
+            action = np.clip(action, -1.0, 1.0)
+            next_ob, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            if oracle.done:
+                target_ob, target_info = env.unwrapped.set_new_target(p_stack=p_stack)
+                oracle = oracles[target_info["privileged/target_task"]]
+                oracle.reset(target_ob, target_info)
+            extra = {"button_states": info["prev_button_states"]} if has_buttons else {}
+            buf.add(observations=ob, actions=action, terminals=done,
+                    qpos=info["prev_qpos"], qvel=info["prev_qvel"], **extra)
+            ob = next_ob
+        episode = buf.finish()
+        if family == "scene" and not _scene_episode_healthy(episode["qpos"]):
+            continue  # OGBench discards and redoes such an episode
+        episodes.append(episode)
+        progress.update()
+    return episodes
+
+
+# --- writing ---------------------------------------------------------------------------------------
+
+
+def _write_npz(file: Any, arrays: dict[str, np.ndarray]) -> None:
+    """np.savez_compressed's layout, with fixed timestamps so the bytes depend only on the data."""
+    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+        for key, array in arrays.items():
+            member = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+            member.compress_type = zipfile.ZIP_DEFLATED
+            member.external_attr = 0o644 << 16
+            with archive.open(member, "w", force_zip64=True) as stream:
+                np.lib.format.write_array(stream, np.ascontiguousarray(array), allow_pickle=False)
+
+
+def _write_npz_atomically(files: list[tuple[Path, dict[str, np.ndarray]]]) -> None:
+    """Write every file under a temporary name beside it, then rename: no half-written `.npz` ever."""
+    temps: list[Path] = []
+    try:
+        for path, arrays in files:
+            # The temporary name does not end in .npz, so nothing mistakes it for a dataset.
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+            temps.append(tmp)
+            with open(tmp, "xb") as f:
+                _write_npz(f, arrays)
+                f.flush()
+                os.fsync(f.fileno())
+        for tmp, (path, _) in zip(temps, files):
+            os.replace(tmp, path)
+    finally:
+        for tmp in temps:
+            tmp.unlink(missing_ok=True)
+
+
+# --- CLI -------------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, metavar="ENV",
+                        help="dataset name, e.g. pointmaze-medium-navigate-v0 (full list below)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
+                        help="directory for ENV.npz and ENV-val.npz (created if missing); pass the same "
+                        "directory as dataset_dir / --dataset-dir when loading")
+    parser.add_argument("--episodes", type=int, default=None, metavar="N",
+                        help="train episodes (validation gets N/10, at least 1); default: OGBench's count")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed; same seed, same files")
+    parser.epilog = (
+        "Supported datasets (OGBench's episodes x steps): "
+        + "; ".join(f"{name} ({p.episodes}x{p.episode_steps})" for name, p in PROCEDURES.items())
+        + ". antmaze/humanoidmaze need trained experts that OGBench does not ship. "
+        "Example: coghp datagen --env pointmaze-medium-navigate-v0 --out data --episodes 20"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    paths = generate(args.env, args.out, episodes=args.episodes, seed=args.seed)
+    elapsed = time.perf_counter() - start
+    for path in paths:
+        with np.load(path) as data:
+            steps = len(data["terminals"])
+            episodes = int(np.count_nonzero(data["terminals"]))
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {episodes} episodes, {steps} steps)")
+    print(f"done in {elapsed:.1f} s")
+    return 0
