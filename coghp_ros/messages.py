@@ -1,0 +1,116 @@
+"""Validation and conversion between ROS messages and the policy's numpy arrays.
+
+Plain functions over message objects (no node, no rclpy context), so every rule a controller must
+enforce on its inputs is testable on its own. A rejected input raises `InvalidMessage` whose text is
+one line naming the problem and the expected length.
+"""
+from __future__ import annotations
+
+import array
+from typing import Protocol, Sequence
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float32MultiArray, MultiArrayDimension
+
+# Finite values beyond this are still nonsense for any OGBench state or goal (positions are tens of
+# metres, joint values a few radians): reject them instead of feeding them to the networks.
+MAX_ABS_VALUE = 1.0e6
+
+SUBGOAL_DIM_LABEL = "subgoal (far to near: row 0 = z_H farthest, last row = z_1 nearest)"
+STATE_DIM_LABEL = "state"
+ACTION_DIM_LABEL = "action"
+
+
+class InvalidMessage(ValueError):
+    """An input message the controller refuses; str() is a one-line reason."""
+
+
+class GoalFromXY(Protocol):
+    """The part of `coghp_core.runtime.Policy` that turns a position into a full goal vector."""
+
+    def goal_from_xy(self, x: float, y: float) -> np.ndarray: ...
+
+
+def vector_from_data(data: Sequence[float], expected: int, what: str) -> np.ndarray:
+    """Checked float32 copy of a message's `data`: exactly `expected` finite values of sane size.
+
+    The length is checked before any conversion, so a huge message costs nothing to reject.
+    """
+    n = len(data)
+    if n == 0:
+        raise InvalidMessage(f"empty {what}: expected {expected} values")
+    if n != expected:
+        raise InvalidMessage(f"{what} has length {n}, expected {expected}")
+    vec = np.array(data, dtype=np.float32)
+    finite = np.isfinite(vec)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        raise InvalidMessage(f"{what} has {vec[i]} at index {i}: expected {expected} finite values")
+    big = np.abs(vec) > MAX_ABS_VALUE
+    if big.any():
+        i = int(np.flatnonzero(big)[0])
+        raise InvalidMessage(
+            f"{what} has {vec[i]:.3g} at index {i}, beyond |x| <= {MAX_ABS_VALUE:.0e}: "
+            f"expected {expected} values of sane size")
+    return vec
+
+
+def goal_from_pose(msg: PoseStamped, policy: GoalFromXY, frame_id: str, goal_dim: int) -> np.ndarray:
+    """Full goal vector from a target position (RViz "2D Goal Pose"): x, y into the goal template.
+
+    An empty header frame is taken to be `frame_id` (what `ros2 topic pub` sends by default); any
+    other frame is refused because the node has no transform to bring it into `frame_id`.
+    """
+    frame = msg.header.frame_id
+    if frame and frame != frame_id:
+        raise InvalidMessage(f"goal_pose is in frame '{frame}', expected '{frame_id}' (or empty)")
+    x, y = float(msg.pose.position.x), float(msg.pose.position.y)
+    if not (np.isfinite(x) and np.isfinite(y)) or max(abs(x), abs(y)) > MAX_ABS_VALUE:
+        raise InvalidMessage(f"goal_pose position ({x}, {y}) is not a finite position of sane size")
+    try:
+        goal = policy.goal_from_xy(x, y)
+    except ValueError as exc:
+        raise InvalidMessage(
+            f"goal_pose needs a navigation policy ({exc}); publish a full goal of {goal_dim} values "
+            "on the goal topic instead") from None
+    return np.asarray(goal, dtype=np.float32)
+
+
+def _float32_array(values: np.ndarray) -> array.array:
+    """Bit-exact float32 copy in the type rclpy stores sequence fields as (no per-element checks)."""
+    out = array.array("f")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())
+    return out
+
+
+def action_to_msg(action: np.ndarray) -> Float32MultiArray:
+    """A 1-D action as Float32MultiArray with one labelled dimension."""
+    n = int(action.shape[0])
+    msg = Float32MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=ACTION_DIM_LABEL, size=n, stride=n)]
+    msg.data = _float32_array(action)
+    return msg
+
+
+def subgoals_to_msg(subgoals: np.ndarray) -> Float32MultiArray:
+    """The (H, obs_dim) subgoal chain, far to near, as a row-major 2-D Float32MultiArray."""
+    h, d = (int(s) for s in subgoals.shape)
+    msg = Float32MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label=SUBGOAL_DIM_LABEL, size=h, stride=h * d),
+        MultiArrayDimension(label=STATE_DIM_LABEL, size=d, stride=d),
+    ]
+    msg.data = _float32_array(subgoals)
+    return msg
+
+
+def subgoals_from_msg(msg: Float32MultiArray) -> np.ndarray:
+    """Inverse of `subgoals_to_msg` for clients: an (H, state) array, row 0 the farthest subgoal."""
+    dims = msg.layout.dim
+    if len(dims) != 2:
+        raise InvalidMessage(f"subgoals layout has {len(dims)} dims, expected 2 (subgoal x state)")
+    h, d = dims[0].size, dims[1].size
+    if len(msg.data) != h * d:
+        raise InvalidMessage(f"subgoals has {len(msg.data)} values, expected {h} x {d} = {h * d}")
+    return np.array(msg.data, dtype=np.float32).reshape(h, d)
