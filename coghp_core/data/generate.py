@@ -395,25 +395,27 @@ def _write_npz_atomically(files: list[tuple[Path, dict[str, np.ndarray]]]) -> No
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", required=True, metavar="ENV",
-                        help="dataset name, e.g. pointmaze-medium-navigate-v0 (full list below)")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR",
-                        help="directory for ENV.npz and ENV-val.npz (created if missing); pass the same "
-                        "directory as dataset_dir / --dataset-dir when loading")
-    parser.add_argument("--episodes", type=int, default=None, metavar="N",
-                        help="train episodes (validation gets N/10, at least 1); default: OGBench's count")
+    # SUPPRESS keeps argparse from printing "(default: None)" after these.
+    parser.add_argument("--env", required=True, metavar="ENV", default=argparse.SUPPRESS,
+                        help="dataset name, e.g. pointmaze-medium-navigate-v0 (supported names below)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", default=argparse.SUPPRESS,
+                        help="directory for ENV.npz and ENV-val.npz, created if missing; load from it later")
+    parser.add_argument("--episodes", type=int, metavar="N", default=argparse.SUPPRESS,
+                        help="train episodes (validation gets N/10, at least 1) (default: OGBench's count)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed; same seed, same files")
     parser.epilog = (
-        "Supported datasets (OGBench's episodes x steps): "
-        + "; ".join(f"{name} ({p.episodes}x{p.episode_steps})" for name, p in PROCEDURES.items())
-        + ". antmaze/humanoidmaze need trained experts that OGBench does not ship. "
-        "Example: coghp datagen --env pointmaze-medium-navigate-v0 --out data --episodes 20"
+        "Supported: pointmaze-{medium,large,giant}-{navigate,stitch}-v0, "
+        "cube-{single,double,triple,quadruple}-{play,noisy}-v0, scene-{play,noisy}-v0, "
+        "puzzle-{3x3,4x4,4x5,4x6}-{play,noisy}-v0. OGBench's sizes: navigate 1000 episodes of 1001 steps "
+        "(giant 500 of 2001), stitch 5000 of 201, manipulation 1000 of 1001 (triple and 4x5 3000, "
+        "quadruple and 4x6 5000). antmaze and humanoidmaze need trained experts that OGBench does not "
+        "ship. Example: coghp datagen --env pointmaze-medium-navigate-v0 --out data --episodes 20"
     )
 
 
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    paths = generate(args.env, args.out, episodes=args.episodes, seed=args.seed)
+    paths = generate(args.env, args.out, episodes=getattr(args, "episodes", None), seed=args.seed)
     elapsed = time.perf_counter() - start
     for path in paths:
         with np.load(path) as data:
