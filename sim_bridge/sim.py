@@ -1,0 +1,181 @@
+"""A plain simulation class around an OGBench (MuJoCo) environment; no ROS in here.
+
+The ROS node (`sim_node`) and the tests drive the same object: `reset(task_id)` starts an episode
+(1..5 = OGBench evaluation task, 0 = a random goal), `step(action)` validates the action and
+advances one control step, and the episode ends on success or at the registered step limit, as in
+OGBench's evaluation loop.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from coghp_core.errors import ConfigError
+
+RANDOM_GOAL = 0
+SUPPORTED_PREFIXES = ("pointmaze-", "antmaze-", "cube-")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Static geometry for visualisation: axis-aligned boxes in world coordinates (metres)."""
+
+    kind: str  # "maze" (walls) or "workspace" (the manipulation bounds)
+    centers: np.ndarray  # (N, 3)
+    half_sizes: np.ndarray  # (N, 3)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    observation: np.ndarray
+    success: bool
+    terminated: bool  # reached the goal (OGBench terminates there)
+    truncated: bool  # hit the registered step limit
+    step: int  # steps taken in this episode, this one included
+    action: np.ndarray  # what was applied (zeros when rejected, clipped to the action space)
+    rejected: str  # why the action was replaced by zeros; empty when it was applied
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+
+class Simulation:
+    """One OGBench environment, made by dataset name (e.g. `pointmaze-medium-navigate-v0`).
+
+    Determinism: the first reset seeds the environment and NumPy's global generator with `seed`
+    (OGBench draws the start/goal noise of mazes from the global generator); later resets continue
+    both streams, so a run of episodes is reproducible from `seed` alone.
+    """
+
+    def __init__(self, env_name: str, seed: int = 0) -> None:
+        if not env_name.startswith(SUPPORTED_PREFIXES):
+            raise ConfigError(f"unsupported env {env_name!r}: use an OGBench dataset name starting with "
+                              f"{', '.join(SUPPORTED_PREFIXES)} (e.g. pointmaze-medium-navigate-v0)")
+        import ogbench  # heavy import (MuJoCo, gymnasium); deferred so `--help` stays fast
+
+        try:
+            self.env = ogbench.make_env_and_datasets(env_name, env_only=True)
+        except Exception as exc:  # gymnasium raises several types for unknown ids
+            raise ConfigError(f"cannot make OGBench env for {env_name!r}: {exc}") from exc
+        self.env_name = env_name
+        self.seed = int(seed)
+        self._u = self.env.unwrapped
+        self.is_maze = hasattr(self._u, "maze_map")
+        self.max_episode_steps = int(self.env.spec.max_episode_steps)
+        self.action_dim = int(self.env.action_space.shape[0])
+        self._low = self.env.action_space.low.astype(np.float64)
+        self._high = self.env.action_space.high.astype(np.float64)
+        # Control period: gymnasium MujocoEnv exposes `dt`; manipspace stores its control timestep.
+        self.dt = float(getattr(self._u, "dt", None) or self._u._control_timestep)
+        self.num_tasks = int(self._u.num_tasks)
+        self._rng = np.random.default_rng(self.seed)
+        self._seeded = False
+        self._info: dict = {}
+        self.observation: np.ndarray | None = None
+        self.goal: np.ndarray | None = None
+        self.task_id: int | None = None
+        self.episode_step = 0
+        self.done = True
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.env.observation_space.shape[0])
+
+    def reset(self, task_id: int = 1, *, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start an episode; returns (observation, goal observation)."""
+        if not 0 <= task_id <= self.num_tasks:
+            raise ConfigError(f"task_id {task_id} out of range: 1..{self.num_tasks} or 0 for a random goal")
+        if seed is None and not self._seeded:
+            seed = self.seed
+        if seed is not None:
+            np.random.seed(seed)
+            self._rng = np.random.default_rng(seed)
+            self._seeded = True
+        if task_id == RANDOM_GOAL:
+            options = dict(task_info=self._random_task(), render_goal=False)
+        else:
+            options = dict(task_id=task_id, render_goal=False)
+        ob, info = self.env.reset(seed=seed, options=options)
+        self._info = info
+        self.observation = np.asarray(ob, dtype=np.float32)
+        self.goal = np.asarray(info["goal"], dtype=np.float32)
+        self.task_id = task_id
+        self.episode_step = 0
+        self.done = False
+        return self.observation, self.goal
+
+    def validate(self, action) -> tuple[np.ndarray, str]:
+        """(action to apply, reason it was rejected or ''). Bad input becomes the zero action."""
+        try:
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            return np.zeros(self.action_dim), "action is not numeric"
+        if a.shape[0] != self.action_dim:
+            return np.zeros(self.action_dim), f"action has {a.shape[0]} values, expected {self.action_dim}"
+        if not np.all(np.isfinite(a)):
+            return np.zeros(self.action_dim), "action contains NaN or Inf"
+        # OGBench's evaluation clips to the action space; pointmaze itself would not (it adds 0.2·a to qpos).
+        return np.clip(a, self._low, self._high), ""
+
+    def step(self, action) -> StepResult:
+        if self.done:
+            raise RuntimeError("episode is over: call reset() first")
+        applied, reason = self.validate(action)
+        ob, _, terminated, truncated, info = self.env.step(applied)
+        self._info = info
+        self.observation = np.asarray(ob, dtype=np.float32)
+        self.episode_step += 1
+        self.done = bool(terminated or truncated)
+        return StepResult(self.observation, bool(info["success"]), bool(terminated), bool(truncated),
+                          self.episode_step, applied, reason)
+
+    def agent_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position xyz, orientation quaternion xyzw) of the robot: point/ant body, or the gripper."""
+        if self.is_maze:
+            qpos = self._u.data.qpos
+            if qpos.shape[0] >= 7:  # ant: free joint (x, y, z, qw, qx, qy, qz, ...)
+                w, x, y, z = qpos[3:7]
+                q = np.array([x, y, z, w], dtype=np.float64)
+                return np.array(qpos[:3], dtype=np.float64), q / np.linalg.norm(q)  # reset noise unnormalises it
+            return np.array([qpos[0], qpos[1], 0.0]), np.array([0.0, 0.0, 0.0, 1.0])
+        info = self._info if "proprio/effector_pos" in self._info else self._u.compute_ob_info()
+        yaw = float(np.asarray(info["proprio/effector_yaw"]).reshape(-1)[0])
+        quat = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+        return np.asarray(info["proprio/effector_pos"], dtype=np.float64), quat
+
+    def scene(self) -> Scene:
+        """Maze walls as boxes (read from the env's own maze map), or the manipulation workspace."""
+        u = self._u
+        if self.is_maze:
+            unit, half_h = float(u._maze_unit), float(u._maze_height) * float(u._maze_unit) / 2
+            ij = np.argwhere(np.asarray(u.maze_map) == 1)
+            centers = np.stack([ij[:, 1] * unit - u._offset_x, ij[:, 0] * unit - u._offset_y,
+                                np.full(len(ij), half_h)], axis=1)
+            half = np.tile([unit / 2, unit / 2, half_h], (len(ij), 1))
+            return Scene("maze", centers.astype(np.float64), half.astype(np.float64))
+        lo, hi = np.asarray(u._workspace_bounds, dtype=np.float64)
+        lo = np.array([lo[0], lo[1], 0.0])  # the table surface, not the lowest gripper height
+        return Scene("workspace", ((lo + hi) / 2)[None], ((hi - lo) / 2)[None])
+
+    def _random_task(self) -> dict:
+        """A random start and goal in OGBench's task format (task_id 0)."""
+        u = self._u
+        if self.is_maze:
+            free = np.argwhere(np.asarray(u.maze_map) == 0)
+            i, j = self._rng.choice(len(free), size=2, replace=False)
+            return dict(init_ij=tuple(int(v) for v in free[i]), goal_ij=tuple(int(v) for v in free[j]))
+        n = int(u._num_cubes)
+        lo, hi = np.asarray(u._object_sampling_bounds, dtype=np.float64)
+        init, goal = (self._spread_xyz(lo, hi, n) for _ in range(2))
+        return dict(task_name="random", init_xyzs=init, goal_xyzs=goal)
+
+    def _spread_xyz(self, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+        """n cube positions on the table at least two cube widths apart (so they do not overlap)."""
+        while True:
+            xy = self._rng.uniform(lo, hi, size=(n, 2))
+            d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(n)
+            if n == 1 or d.min() >= 0.08:
+                return np.concatenate([xy, np.full((n, 1), 0.02)], axis=1)

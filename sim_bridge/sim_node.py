@@ -1,0 +1,390 @@
+"""`ros2 run coghp_ros sim_node`: an OGBench (MuJoCo) simulation behind ROS topics.
+
+Publishes `/coghp/observation`, `/coghp/goal` (latched, at each reset), `/sim/pose`, `/sim/success`,
+`/clock` (sim time) and episode results on `/diagnostics`; applies actions from `/coghp/action`;
+records `/coghp/subgoals` to Rerun; `~/reset` restarts the current episode.
+
+lockstep mode: one step per received action, one observation per step, so a run is deterministic
+given the seed and a deterministic policy. The episode's goal is published `goal_delay` seconds
+before its first observation so the policy holds the new goal before it acts, and the terminal
+observation is not published (an answer to it would land in the next episode).
+realtime mode: a wall-clock timer steps at the env's control rate with the newest action, or the
+zero action once the newest is older than `action_timeout`.
+
+The first episode starts once a policy is connected (an action publisher and an observation
+subscriber). Episode lines and a summary go to stdout; all logic lives in `Simulation`.
+"""
+from __future__ import annotations
+
+import array
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool, Float32MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
+
+from coghp_core.errors import CoGHPError
+from coghp_ros.messages import InvalidMessage, subgoals_from_msg
+from sim_bridge.sim import Simulation, StepResult
+
+NODE_NAME = "sim_node"
+MODES = ("lockstep", "realtime")
+ALL_TASKS = -1
+
+# Lockstep waits for every message: nothing may be dropped, and a burst must fit.
+STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                        durability=DurabilityPolicy.VOLATILE)
+# The goal is latched: a policy that joins late still gets the current episode's goal.
+GOAL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _descriptor(description: str, type_: int, *, constraints: str = "",
+                float_range: tuple[float, float] | None = None,
+                int_range: tuple[int, int] | None = None) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, type=type_, read_only=True,
+                            additional_constraints=constraints)
+    if float_range:
+        d.floating_point_range = [FloatingPointRange(from_value=float_range[0], to_value=float_range[1])]
+    if int_range:
+        d.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
+    return d
+
+
+PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
+    "env": ("pointmaze-medium-navigate-v0", _descriptor(
+        "OGBench dataset name of the environment: pointmaze-{medium,large,giant}-*, antmaze-*, cube-*",
+        ParameterType.PARAMETER_STRING)),
+    "task_id": (1, _descriptor(
+        "1..5: OGBench evaluation task; 0: a random start and goal; -1: every evaluation task in turn "
+        "(`episodes` each, task by task, as OGBench evaluates)", ParameterType.PARAMETER_INTEGER,
+        int_range=(-1, 5))),
+    "mode": ("lockstep", _descriptor(
+        "lockstep: one step per received action (deterministic); realtime: step at the env's control "
+        "rate with the newest action", ParameterType.PARAMETER_STRING, constraints="one of: lockstep, realtime")),
+    "seed": (0, _descriptor(
+        "seed of the environment and of NumPy's global generator, applied at the first reset",
+        ParameterType.PARAMETER_INTEGER)),
+    "episodes": (0, _descriptor(
+        "episodes to run (per task when task_id is -1), then exit; 0 = run until stopped",
+        ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
+    "publish_goal": (True, _descriptor(
+        "publish the episode's goal state on /coghp/goal at each reset", ParameterType.PARAMETER_BOOL)),
+    "rrd_path": ("", _descriptor(
+        "Rerun recording (.rrd) of the run: scene, path, goal, subgoal chains, actions; empty = off",
+        ParameterType.PARAMETER_STRING)),
+    "action_timeout": (0.5, _descriptor(
+        "realtime: seconds after which the newest action is stale and the zero action is applied; "
+        "lockstep: seconds of waiting for an action before a warning", ParameterType.PARAMETER_DOUBLE,
+        float_range=(0.001, 3600.0))),
+    "goal_delay": (0.05, _descriptor(
+        "lockstep with publish_goal: seconds between an episode's goal and its first observation",
+        ParameterType.PARAMETER_DOUBLE, float_range=(0.0, 10.0))),
+    "frame_id": ("map", _descriptor("frame of /sim/pose", ParameterType.PARAMETER_STRING)),
+}
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    episode: int
+    task_id: int
+    success: bool
+    steps: int
+
+
+def _array_msg(values: np.ndarray, label: str) -> Float32MultiArray:
+    msg = Float32MultiArray()
+    n = int(values.shape[0])
+    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    data = array.array("f")
+    data.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())  # bit-exact, no per-item checks
+    msg.data = data
+    return msg
+
+
+def summary_line(results: list[EpisodeResult]) -> str:
+    if not results:
+        return "summary: no episode finished"
+    wins = sum(r.success for r in results)
+    per_task = {}
+    for r in results:
+        s, n = per_task.get(r.task_id, (0, 0))
+        per_task[r.task_id] = (s + r.success, n + 1)
+    tasks = ", ".join(f"task {t}: {s}/{n}" for t, (s, n) in sorted(per_task.items()))
+    return f"summary: {wins}/{len(results)} episodes succeeded ({100.0 * wins / len(results):.1f}%); {tasks}"
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, (default, descriptor) in PARAMETERS.items():
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        if p["mode"] not in MODES:
+            raise CoGHPError(f"mode '{p['mode']}' is not one of: {', '.join(MODES)}")
+        self.mode: str = p["mode"]
+        self.task_param: int = p["task_id"]
+        self.episodes_param: int = p["episodes"]
+        self.publish_goal: bool = p["publish_goal"]
+        self.action_timeout: float = p["action_timeout"]
+        self.goal_delay: float = p["goal_delay"]
+        self.frame_id: str = p["frame_id"]
+        self.sim = Simulation(p["env"], seed=p["seed"])
+        if self.task_param > self.sim.num_tasks:
+            raise CoGHPError(f"task_id {self.task_param} out of range for {p['env']}: 1..{self.sim.num_tasks}, "
+                             f"0 (random) or -1 (all)")
+        self.recorder = None
+        if p["rrd_path"]:
+            from coghp_ros.rerun_log import RunRecorder  # rerun-sdk only when recording
+
+            self.recorder = RunRecorder(p["rrd_path"], env_name=p["env"], scene=self.sim.scene())
+        tasks = self.sim.num_tasks if self.task_param == ALL_TASKS else 1
+        self.total_episodes = self.episodes_param * tasks  # 0 = unbounded
+        self._dt_ns = round(self.sim.dt * 1e9)
+
+        self.results: list[EpisodeResult] = []
+        self.episode = 0
+        self.total_steps = 0
+        self.finished = False
+        self._started = False
+        self._awaiting_action = False  # lockstep: an observation is out and its action is due
+        self._acted_state: tuple[np.ndarray, int] | None = None  # (state, step) the newest action answered
+        self._latest_action: tuple[np.ndarray, float] | None = None  # realtime: (data, wall time)
+        self._obs_timer = None
+        self._obs_sent_at = 0.0
+
+        self.obs_pub = self.create_publisher(Float32MultiArray, "/coghp/observation", STREAM_QOS)
+        self.goal_pub = self.create_publisher(Float32MultiArray, "/coghp/goal", GOAL_QOS)
+        self.success_pub = self.create_publisher(Bool, "/sim/success", STREAM_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, "/sim/pose", STREAM_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
+        # The action subscription is created first so that, when an action and its subgoals are both
+        # waiting, the action is taken first and the subgoals are recorded against its state.
+        self.action_sub = self.create_subscription(Float32MultiArray, "/coghp/action", self._on_action, STREAM_QOS)
+        self.create_subscription(Float32MultiArray, "/coghp/subgoals", self._on_subgoals, STREAM_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self._wait_timer = self.create_timer(0.05, self._on_wait_for_policy)
+        self._step_timer = None
+        if self.mode == "realtime":
+            self._step_timer = self.create_timer(self.sim.dt, self._on_realtime_tick)
+        else:
+            self.create_timer(max(self.action_timeout, 0.1), self._on_lockstep_watch)
+        self.get_logger().info(
+            f"{p['env']}: {self.mode} mode, dt {self.sim.dt:g} s, step limit {self.sim.max_episode_steps}, "
+            f"action {self.sim.action_dim}, observation {self.sim.obs_dim}; waiting for a policy")
+
+    # --- episode flow -----------------------------------------------------------------------
+    def _task_for(self, episode: int) -> int:
+        if self.task_param != ALL_TASKS:
+            return self.task_param
+        per_task = self.episodes_param or 1  # unbounded runs cycle through the tasks one by one
+        return 1 + (episode // per_task) % self.sim.num_tasks
+
+    def _policy_connected(self) -> bool:
+        return (self.obs_pub.get_subscription_count() > 0 and self.action_sub.get_publisher_count() > 0
+                and (not self.publish_goal or self.goal_pub.get_subscription_count() > 0))
+
+    def _start_episode(self) -> None:
+        self._cancel_obs_timer()
+        self._awaiting_action = False
+        self._latest_action = None
+        self._acted_state = None
+        task = self._task_for(self.episode)
+        obs, goal = self.sim.reset(task)
+        if self.recorder:
+            self.recorder.start_episode(self.episode, task, goal)
+        if self.publish_goal:
+            self.goal_pub.publish(_array_msg(goal, "goal"))
+        self._publish_state(success=False)
+        if self.mode == "lockstep" and self.publish_goal and self.goal_delay > 0:
+            self._obs_timer = self.create_timer(self.goal_delay, self._send_first_observation)
+        else:
+            self._send_observation()
+
+    def _send_first_observation(self) -> None:
+        self._cancel_obs_timer()
+        self._send_observation()
+
+    def _send_observation(self) -> None:
+        self.obs_pub.publish(_array_msg(self.sim.observation, "state"))
+        self._awaiting_action = self.mode == "lockstep"
+        self._obs_sent_at = time.monotonic()
+
+    def _advance(self, data) -> None:
+        """One simulation step with `data` as the action; then publish, or close the episode."""
+        state_before, step_before = self.sim.observation, self.total_steps
+        r = self.sim.step(data)
+        self.total_steps += 1
+        self._acted_state = (state_before, step_before)
+        if r.rejected:
+            self._report_rejected(r.rejected)
+        self._publish_state(success=r.success)
+        if self.recorder:
+            self.recorder.log_step(self.total_steps, self.sim.agent_pose()[0], r.action, r.observation)
+        if r.done:
+            self._finish_episode(r)
+        else:
+            self._send_observation()
+
+    def _finish_episode(self, r: StepResult) -> None:
+        self._awaiting_action = False
+        result = EpisodeResult(self.episode, self.sim.task_id, r.success, r.step)
+        self.results.append(result)
+        of = f"/{self.total_episodes}" if self.total_episodes else ""
+        print(f"episode {self.episode + 1}{of} task {result.task_id}: "
+              f"{'success' if r.success else 'failure'} after {r.step} steps", flush=True)
+        self._publish_diagnostic(
+            DiagnosticStatus.OK if r.success else DiagnosticStatus.WARN, "episode",
+            f"episode {self.episode + 1} {'succeeded' if r.success else 'failed'} after {r.step} steps",
+            episode=self.episode + 1, task_id=result.task_id, success=str(r.success).lower(), steps=r.step,
+            succeeded=sum(x.success for x in self.results), finished=len(self.results))
+        if self.recorder:
+            self.recorder.end_episode(r.success, r.step)
+        self.episode += 1
+        if self.total_episodes and self.episode >= self.total_episodes:
+            self.finished = True
+        else:
+            self._start_episode()
+
+    # --- publishing -------------------------------------------------------------------------
+    def _publish_state(self, success: bool) -> None:
+        stamp_ns = self.total_steps * self._dt_ns
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        self.clock_pub.publish(Clock(clock=stamp))
+        position, quat = self.sim.agent_pose()
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, self.frame_id
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in position)
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in quat)
+        self.pose_pub.publish(pose)
+        self.success_pub.publish(Bool(data=bool(success)))
+
+    def _publish_diagnostic(self, level: bytes, what: str, message: str, **values) -> None:
+        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: {what}", message=message,
+                                  hardware_id=self.sim.env_name,
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+    def _report_rejected(self, reason: str) -> None:
+        text = f"action rejected at episode step {self.sim.episode_step}: {reason}; zero action applied"
+        self.get_logger().error(text, throttle_duration_sec=1.0)
+        self._publish_diagnostic(DiagnosticStatus.ERROR, "action", text, episode=self.episode + 1,
+                                 step=self.sim.episode_step)
+        if self.recorder:
+            self.recorder.log_event(text, level="ERROR")
+
+    def _cancel_obs_timer(self) -> None:
+        if self._obs_timer is not None:
+            self.destroy_timer(self._obs_timer)
+            self._obs_timer = None
+
+    # --- callbacks --------------------------------------------------------------------------
+    def _on_wait_for_policy(self) -> None:
+        if self._policy_connected():
+            self.destroy_timer(self._wait_timer)
+            self._started = True
+            self.get_logger().info("policy connected; starting")
+            self._start_episode()
+
+    def _on_action(self, msg: Float32MultiArray) -> None:
+        if self.finished or not self._started:
+            return
+        if self.mode == "realtime":
+            self._latest_action = (np.asarray(msg.data, dtype=np.float64), time.monotonic())
+        elif self._awaiting_action:
+            self._awaiting_action = False
+            self._advance(msg.data)
+        else:
+            self.get_logger().warning("lockstep: action without a pending observation ignored",
+                                      throttle_duration_sec=1.0)
+
+    def _on_realtime_tick(self) -> None:
+        if self.finished or not self._started:
+            return
+        fresh = self._latest_action is not None and time.monotonic() - self._latest_action[1] <= self.action_timeout
+        self._advance(self._latest_action[0] if fresh else np.zeros(self.sim.action_dim))
+
+    def _on_lockstep_watch(self) -> None:
+        if self._awaiting_action and time.monotonic() - self._obs_sent_at > self.action_timeout:
+            self.get_logger().warning(f"lockstep: waiting for an action for step {self.sim.episode_step + 1}",
+                                      throttle_duration_sec=5.0)
+
+    def _on_subgoals(self, msg: Float32MultiArray) -> None:
+        if self.recorder is None or self._acted_state is None:
+            return
+        try:
+            chain = subgoals_from_msg(msg)
+        except InvalidMessage as exc:
+            self.get_logger().warning(f"subgoals rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        if chain.shape[1] != self.sim.obs_dim or not np.all(np.isfinite(chain)):
+            self.get_logger().warning(f"subgoals rejected: rows of {chain.shape[1]} values, expected "
+                                      f"{self.sim.obs_dim} finite", throttle_duration_sec=1.0)
+            return
+        state, step = self._acted_state
+        self.recorder.log_subgoals(chain, state, step=step)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self._started or self.finished:
+            response.success = False
+            response.message = "finished" if self.finished else "not started: waiting for a policy"
+            return response
+        if self.recorder:
+            self.recorder.log_event(f"episode {self.episode} reset by ~/reset at step {self.sim.episode_step}",
+                                    level="INFO")
+        self._start_episode()
+        response.success = True
+        response.message = f"episode {self.episode + 1} restarted (task {self.sim.task_id})"
+        return response
+
+    def close(self) -> None:
+        if self.recorder:
+            self.recorder.close()
+            self.recorder = None
+
+
+def main(args: list[str] | None = None) -> int:
+    # Headless: MuJoCo's GLFW probe and gymnasium's float32 casts warn on every start; neither matters here.
+    warnings.filterwarnings("ignore", module=r"glfw|gymnasium(\..*)?")
+    rclpy.init(args=args)
+    node: SimNode | None = None
+    code = 0
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+    except (CoGHPError, ParameterException) as exc:
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            print(summary_line(node.results), flush=True)
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
