@@ -1,0 +1,161 @@
+"""The plain simulation class, without ROS: tasks, action validation, determinism, limits, success."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coghp_core.errors import ConfigError
+from coghp_ros.rerun_log import chain_points
+from sim_bridge.sim import Simulation
+
+MAZE = "pointmaze-medium-navigate-v0"
+
+
+@pytest.fixture(scope="module")
+def maze() -> Simulation:
+    return Simulation(MAZE, seed=0)
+
+
+def test_registration_facts(maze):
+    assert maze.max_episode_steps == 1000
+    assert maze.action_dim == 2 and maze.obs_dim == 2
+    assert maze.dt == pytest.approx(0.1)  # frame_skip 5 × 0.02 s
+    assert maze.num_tasks == 5
+
+
+@pytest.mark.parametrize("task", [1, 2, 3, 4, 5])
+def test_reset_gives_the_tasks_goal(maze, task):
+    obs, goal = maze.reset(task)
+    info = maze.env.unwrapped.task_infos[task - 1]
+    # OGBench adds uniform noise of at most a quarter cell (1.0 m) per axis to start and goal.
+    assert np.abs(goal[:2] - np.array(info["goal_xy"])).max() <= 1.0
+    assert np.abs(obs[:2] - np.array(maze.env.unwrapped.ij_to_xy(info["init_ij"]))).max() <= 1.0
+    np.testing.assert_allclose(goal[:2], maze.env.unwrapped.cur_goal_xy, atol=1e-5)
+    assert maze.task_id == task and maze.episode_step == 0 and not maze.done
+
+
+@pytest.mark.parametrize("bad, why", [
+    ([0.5], "1 values, expected 2"),
+    ([0.1, 0.2, 0.3], "3 values, expected 2"),
+    ([np.nan, 0.0], "NaN or Inf"),
+    ([0.0, np.inf], "NaN or Inf"),
+    ("left", "not numeric"),
+])
+def test_bad_action_is_replaced_by_zero_action(bad, why):
+    a, b = Simulation(MAZE, seed=4), Simulation(MAZE, seed=4)
+    a.reset(2)
+    b.reset(2)
+    ra, rb = a.step(bad), b.step([0.0, 0.0])
+    assert why in ra.rejected and rb.rejected == ""
+    np.testing.assert_array_equal(ra.action, [0.0, 0.0])
+    np.testing.assert_array_equal(ra.observation, rb.observation)
+    assert ra.step == 1 and not ra.done  # the episode goes on
+    assert a.step([0.3, -0.2]).rejected == ""
+
+
+def test_actions_are_clipped_to_the_action_space(maze):
+    maze.reset(1)
+    r = maze.step([5.0, -3.0])
+    np.testing.assert_array_equal(r.action, [1.0, -1.0])
+    assert r.rejected == ""
+
+
+def _rollout(sim: Simulation, tasks: list[int], steps: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(123)  # the same action sequence for every sim
+    out = []
+    for t in tasks:
+        obs, goal = sim.reset(t)
+        out += [obs, goal]
+        for _ in range(steps):
+            out.append(sim.step(rng.uniform(-1, 1, sim.action_dim)).observation)
+    return out
+
+
+def test_same_seed_same_run_other_seed_other_run():
+    a = _rollout(Simulation(MAZE, seed=7), [1, 3, 0], 20)
+    b = _rollout(Simulation(MAZE, seed=7), [1, 3, 0], 20)
+    c = _rollout(Simulation(MAZE, seed=8), [1, 3, 0], 20)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[0], c[0])  # start noise differs
+
+
+def test_episode_ends_at_the_registered_step_limit():
+    sim = Simulation(MAZE, seed=1)
+    sim.reset(1)
+    results = [sim.step([0.0, 0.0]) for _ in range(sim.max_episode_steps)]
+    assert not any(r.done for r in results[:-1])
+    last = results[-1]
+    assert last.truncated and not last.terminated and not last.success and last.step == 1000
+    with pytest.raises(RuntimeError, match="reset"):
+        sim.step([0.0, 0.0])
+
+
+def test_success_when_the_agent_stands_on_the_goal():
+    sim = Simulation(MAZE, seed=2)
+    _, goal = sim.reset(4)
+    r = sim.step([0.0, 0.0])
+    assert not r.success
+    sim.env.unwrapped.set_xy(goal[:2])
+    r = sim.step([0.0, 0.0])
+    assert r.success and r.terminated and r.done and r.step == 2
+
+
+def test_random_goal_uses_two_distinct_free_cells(maze):
+    u = maze.env.unwrapped
+    seen = set()
+    for _ in range(5):
+        obs, goal = maze.reset(0)
+        start_ij, goal_ij = u.xy_to_ij(obs[:2]), u.xy_to_ij(goal[:2])
+        assert u.maze_map[start_ij] == 0 and u.maze_map[goal_ij] == 0
+        assert start_ij != goal_ij and maze.task_id == 0
+        seen.add(goal_ij)
+    assert len(seen) > 1
+
+
+def test_task_id_out_of_range(maze):
+    with pytest.raises(ConfigError, match="1..5"):
+        maze.reset(6)
+
+
+def test_maze_walls_come_from_the_maze_map(maze):
+    u = maze.env.unwrapped
+    scene = maze.scene()
+    assert scene.kind == "maze"
+    assert len(scene.centers) == int((u.maze_map == 1).sum()) == 38
+    np.testing.assert_allclose(scene.half_sizes, [[2.0, 2.0, 1.0]] * 38)  # 4 m cells, walls 0.5·4 m high
+    i, j = np.argwhere(u.maze_map == 1)[5]
+    assert tuple(scene.centers[5, :2]) == tuple(u.ij_to_xy((i, j)))
+    # The MuJoCo model's own wall geoms sit where the scene says.
+    geom = u.model.geom(f"block_{i}_{j}")
+    np.testing.assert_allclose(u.data.geom_xpos[geom.id], scene.centers[5])
+    np.testing.assert_allclose(geom.size, scene.half_sizes[5])
+
+
+def test_pose_is_the_agent_position(maze):
+    obs, _ = maze.reset(3)
+    position, quat = maze.agent_pose()
+    np.testing.assert_allclose(position, [obs[0], obs[1], 0.0], atol=1e-6)
+    np.testing.assert_allclose(quat, [0, 0, 0, 1])
+
+
+def test_unknown_env_is_a_config_error():
+    with pytest.raises(ConfigError, match="unsupported env"):
+        Simulation("humanoid-walk-v0")
+    with pytest.raises(ConfigError, match="cannot make"):
+        Simulation("pointmaze-nowhere-navigate-v0")
+
+
+def test_cube_single_task_goal_and_workspace():
+    sim = Simulation("cube-single-play-v0", seed=0)
+    assert sim.max_episode_steps == 200 and sim.action_dim == 5 and sim.obs_dim == 28
+    assert sim.dt == pytest.approx(0.05)
+    _, goal = sim.reset(2)
+    target = sim.env.unwrapped.task_infos[1]["goal_xyzs"][0]
+    np.testing.assert_allclose(chain_points(sim.env_name, goal)[0], target, atol=0.01)
+    r = sim.step([np.nan] * 5)
+    assert "NaN" in r.rejected and not r.done
+    position, quat = sim.agent_pose()
+    assert sim.scene().kind == "workspace"
+    lo, hi = sim.scene().centers[0] - sim.scene().half_sizes[0], sim.scene().centers[0] + sim.scene().half_sizes[0]
+    assert np.all(position >= lo - 0.05) and np.all(position <= hi + 0.05)  # the gripper is over the table
+    assert np.linalg.norm(quat) == pytest.approx(1.0)
