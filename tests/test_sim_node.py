@@ -1,0 +1,236 @@
+"""sim_node as a real process (the installed executable) driven by an in-process rclpy client on loopback."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool, Float32MultiArray
+from std_srvs.srv import Trigger
+
+from coghp_ros.messages import subgoals_to_msg
+from sim_bridge.sim import Simulation
+
+SIM_NODE = str(Path(sys.executable).with_name("sim_node"))
+ENV = "pointmaze-medium-navigate-v0"
+SEED = 5
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEADLINE = 60.0  # a safety net for a hung process, never a measured quantity
+
+
+def controller(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Head straight for the goal (it reaches task 1's goal in the medium maze, sliding along walls)."""
+    return np.clip(goal[:2] - obs[:2], -1.0, 1.0).astype(np.float32)
+
+
+def bad_action(i: int):
+    """Step 2 gets NaN, step 4 the wrong length; the rest come from `controller`."""
+    return {2: [float("nan"), 0.0], 4: [0.5, 0.5, 0.5]}.get(i)
+
+
+def reference_episode(task: int) -> tuple[np.ndarray, list, list[np.ndarray], bool]:
+    """The same episode in-process: goal, the actions sent, observations after each step, success."""
+    sim = Simulation(ENV, seed=SEED)
+    obs, goal = sim.reset(task)
+    actions, observations = [], [obs]
+    while not sim.done:
+        a = bad_action(len(actions))
+        a = controller(obs, goal).tolist() if a is None else a
+        actions.append(a)
+        r = sim.step(a)
+        obs = r.observation
+        observations.append(obs)
+    return goal, actions, observations, r.success
+
+
+class Client:
+    """The policy side: publishes actions (and subgoal chains), records what the sim publishes."""
+
+    def __init__(self, actions: list | None = None, subgoals: bool = False) -> None:
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node("test_client", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.actions = actions  # None: do not answer observations
+        self.send_subgoals = subgoals
+        self.obs: list[np.ndarray] = []
+        self.goals: list[np.ndarray] = []
+        self.poses: list[PoseStamped] = []
+        self.success: list[bool] = []
+        self.clock: list[int] = []
+        self.diag: list[DiagnosticStatus] = []
+        n = self.node
+        self.action_pub = n.create_publisher(Float32MultiArray, "/coghp/action", RELIABLE)
+        self.subgoal_pub = n.create_publisher(Float32MultiArray, "/coghp/subgoals", RELIABLE)
+        n.create_subscription(Float32MultiArray, "/coghp/observation", self._on_obs, RELIABLE)
+        n.create_subscription(Float32MultiArray, "/coghp/goal", lambda m: self.goals.append(np.array(m.data)),
+                              LATCHED)
+        n.create_subscription(PoseStamped, "/sim/pose", self.poses.append, RELIABLE)
+        n.create_subscription(Bool, "/sim/success", lambda m: self.success.append(m.data), RELIABLE)
+        n.create_subscription(Clock, "/clock", lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                              RELIABLE)
+        n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.diag.extend(m.status), RELIABLE)
+
+    def _on_obs(self, msg: Float32MultiArray) -> None:
+        self.obs.append(np.array(msg.data, dtype=np.float32))
+        if self.actions is None or len(self.obs) > len(self.actions):
+            return
+        i = len(self.obs) - 1
+        self.action_pub.publish(Float32MultiArray(data=[float(v) for v in self.actions[i]]))
+        if self.send_subgoals and i < len(self.actions) - 1:  # the last one could land after the sim exits
+            chain = np.stack([self.obs[-1] + 2.0, self.obs[-1] + 1.0])  # far → near
+            self.subgoal_pub.publish(subgoals_to_msg(chain))
+
+    def spin_until(self, done, proc: subprocess.Popen | None = None) -> None:
+        end = time.monotonic() + DEADLINE
+        while not done() and time.monotonic() < end:
+            if proc is not None and proc.poll() is not None:
+                break
+            self.executor.spin_once(timeout_sec=0.05)
+        for _ in range(5):  # let messages published just before the exit arrive
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def start_sim(ros_env: dict, **params) -> subprocess.Popen:
+    args = [SIM_NODE, "--ros-args", "-p", f"env:={ENV}", "-p", f"seed:={SEED}"]
+    for k, v in params.items():
+        args += ["-p", f"{k}:={v}"]
+    return subprocess.Popen(args, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture
+def procs():
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def rrd_rows(path: Path) -> Counter:
+    from rerun.chunk import RrdReader
+
+    rows: Counter = Counter()
+    for chunk in RrdReader(path).stream():
+        names = chunk.to_record_batch().schema.names
+        for archetype in {n.split(":")[0] for n in names if ":" in n}:
+            rows[(chunk.entity_path, archetype)] += chunk.num_rows
+    return rows
+
+
+def test_lockstep_episode_matches_the_plain_simulation(ros_env, procs, tmp_path):
+    goal, actions, ref_obs, ref_success = reference_episode(task=1)
+    steps = len(actions)
+    assert ref_success and 20 < steps < 1000  # a real, successful episode of known length
+    rrd = tmp_path / "sim.rrd"
+    client = Client(actions, subgoals=True)
+    try:
+        proc = start_sim(ros_env, task_id=1, episodes=1, rrd_path=str(rrd))
+        procs.append(proc)
+        client.spin_until(lambda: proc.poll() is not None, proc)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    # The goal and every observation agree bit for bit with the same episode run in-process; the
+    # terminal observation is not published (an answer to it would belong to no step).
+    np.testing.assert_array_equal(client.goals[-1], goal)
+    assert len(client.obs) == steps
+    for got, want in zip(client.obs, ref_obs[:-1], strict=True):
+        np.testing.assert_array_equal(got, want)
+    # One pose, success flag and clock tick at the reset and after every step.
+    assert len(client.poses) == len(client.success) == len(client.clock) == steps + 1
+    last = client.poses[-1].pose.position
+    np.testing.assert_allclose([last.x, last.y], ref_obs[-1][:2], atol=1e-6)
+    assert client.poses[-1].header.frame_id == "map"
+    assert client.success[-1] and not any(client.success[:-1])
+    assert client.clock == [i * 100_000_000 for i in range(steps + 1)]  # sim time: 0.1 s per step
+    # Rejected actions are ERROR diagnostics, and the episode went on to its end.
+    errors = [d for d in client.diag if d.level == DiagnosticStatus.ERROR]
+    assert len(errors) == 2
+    assert "step 3" in errors[0].message and "NaN" in errors[0].message
+    assert "step 5" in errors[1].message and "3 values, expected 2" in errors[1].message
+    (episode,) = [d for d in client.diag if d.name == "sim_node: episode"]
+    assert episode.level == DiagnosticStatus.OK
+    assert {kv.key: kv.value for kv in episode.values}["steps"] == str(steps)
+    assert f"episode 1/1 task 1: success after {steps} steps" in out
+    assert "summary: 1/1 episodes succeeded (100.0%); task 1: 1/1" in out
+    # The recording has every step and every chain the client sent.
+    rows = rrd_rows(rrd)
+    assert rows[("/world/agent", "Points3D")] == rows[("/action", "Scalars")] == steps
+    assert rows[("/world/subgoals", "Points3D")] == rows[("/world/chain", "LineStrips3D")] == steps - 1
+    assert rows[("/world/success", "Points3D")] == 1
+    assert rows[("/world/scene", "Boxes3D")] == 1
+
+
+def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, procs):
+    ref = Simulation(ENV, seed=SEED)
+    first, _ = ref.reset(1)
+    ref.step([1.0, 0.0])
+    ref.step([1.0, 0.0])
+    second, second_goal = ref.reset(1)  # the seeded streams continue: a new start, as the node's reset
+    client = Client([[1.0, 0.0]] * 2)
+    try:
+        proc = start_sim(ros_env, task_id=1, episodes=0)
+        procs.append(proc)
+        client.spin_until(lambda: len(client.obs) >= 3, proc)  # reset obs + two steps; no third action
+        np.testing.assert_array_equal(client.obs[0], first)
+        reset = client.node.create_client(Trigger, "/sim_node/reset")
+        assert reset.wait_for_service(timeout_sec=DEADLINE)
+        future = reset.call_async(Trigger.Request())
+        client.spin_until(lambda: future.done() and len(client.obs) >= 4, proc)
+        assert future.result().success, future.result().message
+        assert "episode 1 restarted (task 1)" == future.result().message
+        np.testing.assert_array_equal(client.obs[3], second)
+        np.testing.assert_array_equal(client.goals[-1], second_goal)
+        assert client.clock[-1] == 2 * 100_000_000  # sim time keeps running across resets
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0
+    assert "Traceback" not in err and "Traceback" not in out
+    assert "summary: no episode finished" in out
+
+
+def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs):
+    client = Client()  # answers nothing: one action is sent by hand below
+    try:
+        proc = start_sim(ros_env, task_id=2, mode="realtime", action_timeout=0.3, episodes=0)
+        procs.append(proc)
+        client.spin_until(lambda: len(client.obs) >= 3, proc)
+        assert len(client.obs) >= 3  # stepping without any action: the zero action
+        start = client.obs[-1]
+        client.action_pub.publish(Float32MultiArray(data=[0.0, 1.0]))
+        # It moves while the action is fresh, then stands still once it is stale.
+        client.spin_until(lambda: len(client.obs) > 10 and client.obs[-1][1] > start[1]
+                          and np.array_equal(client.obs[-1], client.obs[-2]), proc)
+        moved = client.obs[-1][1] - start[1]
+        assert moved > 0.2 - 1e-5  # at least one step of 0.2·1.0 upwards
+        assert np.array_equal(client.obs[-1], client.obs[-2])
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0 and "Traceback" not in err
