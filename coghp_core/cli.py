@@ -8,6 +8,10 @@ import sys
 from coghp_core.errors import CoGHPError
 
 # subcommand -> module that defines `add_arguments(parser)` and `run(args) -> int`.
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Show defaults and keep the modules' docstrings as written."""
+
+
 SUBCOMMANDS = {
     "datagen": ("coghp_core.data.generate", "generate OGBench datasets offline with OGBench's own oracles"),
     "train": ("coghp_core.train", "train an agent on an OGBench dataset"),
@@ -18,7 +22,8 @@ SUBCOMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """Only the selected subcommand's module is imported (keeps `coghp --help` fast and torch-free)."""
     parser = argparse.ArgumentParser(
         prog="coghp",
         description="CoGHP (Chain-of-Goals Hierarchical Policy): offline goal-conditioned RL on OGBench "
@@ -26,16 +31,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
-        p = sub.add_parser(name, help=help_text, description=(module.__doc__ or help_text).strip(),
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=_Formatter)
+        if name == selected:
+            module = importlib.import_module(module_name)
+            p.description = (module.__doc__ or help_text).strip()
+            module.add_arguments(p)
+            p.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    selected = next((a for a in argv if a in SUBCOMMANDS), None)
+    parser = build_parser(selected)
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()

@@ -1,0 +1,331 @@
+"""CoGHP: Chain-of-Goals Hierarchical Policy (ICML 2026), in PyTorch.
+
+One MLP-Mixer policy autoregressively generates H latent subgoals, farthest first (z_H ... z_1),
+then the primitive action, over the tokens [e_o, e_g, z_H..z_1 slots, action slot]. A shared
+goal-conditioned value V(s, phi([s; g])) (two heads, Polyak target, expectile loss) gives every
+step its advantage weight:
+
+    subgoal i:  A^h = V(s_i, g) - V(s, g)         loss  -lambda_h * gamma_h^(i-1) * E[exp(beta A^h) log pi(phi([s; s_i]) | ...)]
+    action:     A^l = V(s', s_1) - V(s, s_1)      loss  -lambda_l * E[exp(beta A^l) log pi(a | ...)]
+
+Training alternates a value step and a policy step (value fixed), with teacher forcing: the
+ground-truth latents phi([s; s_i]) fill the subgoal slots. A subgoal decoder (latent -> state,
+trained on detached latents) makes every generated subgoal visible in state space without
+changing behaviour.
+"""
+from __future__ import annotations
+
+import contextlib
+import copy
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from coghp_core.errors import ConfigError
+from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
+from coghp_core.nets.mixer import CAUSAL_MIXERS, MixerBackbone
+from coghp_core.nets.mlp import MLP, Encoder
+from coghp_core.nets.transformer import TransformerBackbone
+from coghp_core.nets.value import GoalConditionedValue, expectile_loss, polyak_update
+
+BACKBONES = ("mixer", "transformer")
+ORDERS = ("reverse", "forward")
+GOAL_ENCODINGS = ("concat", "separate")
+PRECISIONS = ("fp32", "bf16")
+
+
+@dataclass
+class CoGHPConfig:
+    """Every CoGHP hyperparameter and ablation switch (defaults: the paper's navigation-medium row)."""
+
+    # Optimisation.
+    lr: float = 3e-4
+    batch_size: int = 256
+    discount: float = 0.99  # 0.995 on giant mazes
+    tau: float = 0.005  # Polyak rate of the target value
+    expectile: float = 0.7
+    # Architecture.
+    hidden_dims: tuple[int, ...] = (512, 512, 512)  # value, encoders and heads
+    feature_dim: int = 32  # token width = phi / e_o / subgoal latent dimension
+    mixer_hidden: int = 32  # token- and channel-mixing MLP width
+    num_mixer_blocks: int = 1
+    backbone: str = "mixer"  # "mixer" | "transformer" (ablation)
+    transformer_layers: int = 2
+    causal_mixer: str = "learnable"  # see coghp_core.nets.mixer: learnable | fixed | none | transposed | full
+    mixer_layer_norm: bool = True  # the paper's block; the reference code has none (False)
+    goal_encoding: str = "concat"  # e_g = phi([s; g]) ("concat", navigation) or feature MLP of g ("separate")
+    decoder_hidden_dims: tuple[int, ...] = (256, 256)
+    # Method.
+    num_subgoals: int = 1  # H (0..10)
+    subgoal_steps: int = 25  # k
+    generation_order: str = "reverse"  # z_H first ("reverse", the paper) or z_1 first ("forward")
+    teacher_forcing: bool = True
+    subgoal_alpha: float = 3.0  # beta for the subgoal losses
+    action_alpha: float = 3.0  # beta for the action loss
+    adv_clip: float = 100.0  # clip of exp(beta * A)
+    subgoal_weight: float = 0.04  # lambda_h (= 1 / k in the paper's table)
+    subgoal_discount: float = 0.8  # gamma_h; the nearest subgoal has weight 1
+    action_weight: float = 1.0  # lambda_l
+    actor_grad_to_phi: bool = True  # actor gradients reach phi through e_g and the teacher-forced tokens
+    # Value goal sampling (actor goals are uniform future states of the trajectory).
+    value_p_curgoal: float = 0.2
+    value_p_trajgoal: float = 0.5
+    value_p_randomgoal: float = 0.3
+    # Execution.
+    precision: str = "fp32"  # "bf16": autocast matmuls in bf16, losses in fp32
+
+    def validate(self) -> "CoGHPConfig":
+        choices = {"backbone": BACKBONES, "causal_mixer": CAUSAL_MIXERS, "generation_order": ORDERS,
+                   "goal_encoding": GOAL_ENCODINGS, "precision": PRECISIONS}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
+        if not 0 <= self.num_subgoals <= 10:
+            raise ConfigError(f"num_subgoals must be in 0..10, got {self.num_subgoals}")
+        if self.subgoal_steps < 1 or self.batch_size < 1 or self.feature_dim < 1:
+            raise ConfigError("subgoal_steps, batch_size and feature_dim must be positive")
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "CoGHPConfig":
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(d) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown CoGHP config keys: {', '.join(unknown)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**values).validate()
+
+
+class ChainOfGoalsPolicy(nn.Module):
+    """The MLP-Mixer policy: encoders, learnable initial tokens, backbone, subgoal/action heads."""
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPConfig):
+        super().__init__()
+        f, h = cfg.feature_dim, cfg.num_subgoals
+        self.cfg = cfg
+        self.num_tokens = h + 3
+        self.state_encoder = Encoder(obs_dim, cfg.hidden_dims, f)  # e_o (and e_g for "separate")
+        # z~_1..H slots in generation order, then z~_a.
+        self.init_tokens = nn.Parameter(torch.randn(h + 1, f) * 0.1)
+        if cfg.backbone == "mixer":
+            self.backbone = MixerBackbone(self.num_tokens, f, cfg.num_mixer_blocks, cfg.mixer_hidden, cfg.mixer_hidden,
+                                          cfg.causal_mixer, cfg.mixer_layer_norm)
+        else:
+            self.backbone = TransformerBackbone(self.num_tokens, f, cfg.transformer_layers)
+        self.subgoal_head = GaussianHead(f, cfg.hidden_dims, f)
+        self.action_head = GaussianHead(f, cfg.hidden_dims, action_dim)
+
+    def embed(self, obs: torch.Tensor, goal: torch.Tensor, value: GoalConditionedValue) -> tuple[torch.Tensor, torch.Tensor]:
+        e_o = self.state_encoder(obs)
+        e_g = value.phi(obs, goal) if self.cfg.goal_encoding == "concat" else self.state_encoder(goal)
+        return e_o, e_g
+
+    def tokens(self, e_o: torch.Tensor, e_g: torch.Tensor, filled: torch.Tensor) -> torch.Tensor:
+        """(B, T, F) sequence with the first `filled.shape[1]` subgoal slots filled (generation order)."""
+        b, j = e_o.shape[0], filled.shape[1]
+        rest = self.init_tokens[j:].unsqueeze(0).expand(b, -1, -1)
+        return torch.cat([e_o.unsqueeze(1), e_g.unsqueeze(1), filled, rest.to(e_o.dtype)], dim=1)
+
+    def teacher_forced(self, e_o: torch.Tensor, e_g: torch.Tensor, gen_latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """All H + 1 generation steps in one backbone call, slots filled with ground-truth latents.
+
+        gen_latents: (B, H, F) in generation order. Returns subgoal means (B, H, F) in generation
+        order and the action mean (B, A).
+        """
+        b, h = gen_latents.shape[:2]
+        steps = [self.tokens(e_o, e_g, gen_latents[:, :j]) for j in range(h + 1)]
+        out = self.backbone(torch.cat(steps, dim=0)).view(h + 1, b, self.num_tokens, -1)
+        # Step j reads the hidden state at slot j (position 2 + j); the action step at position H + 2.
+        picked = out[torch.arange(h + 1), :, 2 + torch.arange(h + 1)]  # (H + 1, B, F)
+        sub_means = self.subgoal_head(picked[:h]).transpose(0, 1) if h else picked.new_zeros(b, 0, e_o.shape[-1])
+        return sub_means, self.action_head(picked[h])
+
+    def generate(self, e_o: torch.Tensor, e_g: torch.Tensor, temperature: float = 0.0,
+                 generator: torch.Generator | None = None, grad_through_samples: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Autoregressive generation. Returns (subgoal means, subgoal samples, action mean + noise).
+
+        Latent means/samples are (B, H, F) in generation order. With temperature 0 the samples are
+        the means (OGBench's deterministic evaluation).
+        """
+        b, h = e_o.shape[0], self.cfg.num_subgoals
+        filled = e_o.new_zeros(b, 0, e_o.shape[-1])
+        means = []
+        for j in range(h):
+            hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + j]
+            mean = self.subgoal_head(hid)
+            z = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device) if temperature > 0 else mean
+            means.append(mean)
+            filled = torch.cat([filled, (z if grad_through_samples else z.detach()).unsqueeze(1)], dim=1)
+        hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + h]
+        action = self.action_head(hid)
+        if temperature > 0:
+            action = action + temperature * torch.randn(action.shape, generator=generator, dtype=action.dtype, device=action.device)
+        sub_means = torch.stack(means, dim=1) if h else filled
+        return sub_means, filled, action
+
+
+def to_generation_order(far_to_near: torch.Tensor, order: str) -> torch.Tensor:
+    return far_to_near if order == "reverse" else far_to_near.flip(1)
+
+
+def from_generation_order(gen: torch.Tensor, order: str) -> torch.Tensor:
+    return gen if order == "reverse" else gen.flip(1)
+
+
+class CoGHPAgent:
+    """Networks, optimisers and the CoGHP update. Batches come from `GoalSampler.sample`."""
+
+    name = "coghp"
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPConfig, device: str | torch.device = "cpu", seed: int = 0):
+        cfg.validate()
+        torch.manual_seed(seed)
+        self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
+        self.device = torch.device(device)
+        self.value = GoalConditionedValue(obs_dim, cfg.feature_dim, cfg.hidden_dims, cfg.hidden_dims).to(self.device)
+        self.target_value = copy.deepcopy(self.value).requires_grad_(False)
+        self.policy = ChainOfGoalsPolicy(obs_dim, action_dim, cfg).to(self.device)
+        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim).to(self.device)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr)
+        actor_params = list(self.policy.parameters()) + list(self.decoder.parameters())
+        if cfg.actor_grad_to_phi:
+            actor_params += list(self.value.goal_rep.parameters())
+        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr)
+        self.step = 0
+
+    # ---- helpers -------------------------------------------------------------------------
+    def autocast(self) -> contextlib.AbstractContextManager:
+        if self.cfg.precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def to_tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        return {k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in batch.items()}
+
+    # ---- losses --------------------------------------------------------------------------
+    def value_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """IVL expectile loss; the expectile weight uses the target network's advantage."""
+        n = b["observations"].shape[0]
+        g = self.cfg.discount
+        with torch.no_grad(), self.autocast():
+            # One target call for s' and s (same goals).
+            v_t = self.target_value(torch.cat([b["next_observations"], b["observations"]]),
+                                    torch.cat([b["value_goals"], b["value_goals"]])).float()
+        next_v_t, cur_v_t = v_t[:, :n], v_t[:, n:]
+        q = b["rewards"] + g * b["masks"] * next_v_t.min(dim=0).values
+        adv = q - cur_v_t.mean(dim=0)
+        q_heads = b["rewards"] + g * b["masks"] * next_v_t  # each head regresses its own target
+        with self.autocast():
+            v = self.value(b["observations"], b["value_goals"]).float()
+        loss = expectile_loss(adv, q_heads - v, self.cfg.expectile).mean(dim=1).sum()
+        return loss, {"value/loss": loss.item(), "value/v_mean": v.mean().item(), "value/v_min": v.min().item()}
+
+    @torch.no_grad()
+    def advantages(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(A^h (B, H) far->near, A^l (B,)), from one batched call of the online value (mean of heads)."""
+        obs, nxt, goals, targets = b["observations"], b["next_observations"], b["actor_goals"], b["subgoal_targets"]
+        bsz, h = obs.shape[0], targets.shape[1]
+        nearest = targets[:, -1] if h else goals  # s_1, the action's goal
+        states = torch.cat([obs, targets.transpose(0, 1).reshape(h * bsz, obs.shape[1]), obs, nxt])
+        gls = torch.cat([goals, goals.repeat(h, 1), nearest, nearest])
+        with self.autocast():
+            v = self.value(states, gls).float().mean(dim=0)
+        v_sg = v[:bsz]
+        v_sub = v[bsz:bsz + h * bsz].view(h, bsz).T
+        v_s_near, v_next_near = v[bsz + h * bsz:bsz * (h + 2)], v[bsz * (h + 2):]
+        return v_sub - v_sg[:, None], v_next_near - v_s_near
+
+    def subgoal_weights(self) -> torch.Tensor:
+        """gamma_h^(i-1) for i = H..1 (far->near): the nearest subgoal has weight 1."""
+        i = torch.arange(self.cfg.num_subgoals, 0, -1, dtype=torch.float32, device=self.device)
+        return self.cfg.subgoal_discount ** (i - 1)
+
+    def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        cfg = self.cfg
+        adv_h, adv_l = self.advantages(b)
+        obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
+        bsz, h = obs.shape[0], targets.shape[1]
+        with self.autocast():
+            phi_grad = contextlib.nullcontext() if cfg.actor_grad_to_phi else torch.no_grad()
+            with phi_grad:
+                latents = self.value.phi(obs.unsqueeze(1).expand(-1, h, -1), targets)  # (B, H, F) far->near
+            e_o, e_g = self.policy.embed(obs, goals, self.value)
+            if not cfg.actor_grad_to_phi:
+                e_g = e_g.detach()
+            if cfg.teacher_forcing:
+                sub_gen, act_mean = self.policy.teacher_forced(e_o, e_g, to_generation_order(latents, cfg.generation_order))
+            else:
+                sub_gen, _, act_mean = self.policy.generate(e_o, e_g, temperature=1.0, grad_through_samples=True)
+            decoded = self.decoder(latents.detach())
+        sub_means = from_generation_order(sub_gen.float(), cfg.generation_order)  # far->near
+        target_lat = latents.detach().float()
+        info: dict[str, float] = {}
+        sub_loss = obs.new_zeros(())
+        if h:
+            w_h = torch.exp(cfg.subgoal_alpha * adv_h).clamp(max=cfg.adv_clip)
+            logp_h = gaussian_log_prob(sub_means, target_lat)  # (B, H)
+            per_step = -(w_h * logp_h).mean(dim=0)  # (H,) far->near
+            sub_loss = cfg.subgoal_weight * (self.subgoal_weights() * per_step).sum()
+            info.update({"subgoal/loss": sub_loss.item(), "subgoal/adv": adv_h.mean().item(),
+                         "subgoal/mse": (sub_means - target_lat).square().sum(-1).mean().item()})
+        w_l = torch.exp(cfg.action_alpha * adv_l).clamp(max=cfg.adv_clip)
+        act_loss = -cfg.action_weight * (w_l * gaussian_log_prob(act_mean.float(), b["actions"])).mean()
+        dec_loss = (decoded.float() - targets).square().sum(-1).mean() if h else obs.new_zeros(())
+        info.update({"action/loss": act_loss.item(), "action/adv": adv_l.mean().item(),
+                     "action/mse": (act_mean.float() - b["actions"]).square().sum(-1).mean().item(),
+                     "decoder/mse": dec_loss.item()})
+        return sub_loss + act_loss + dec_loss, info
+
+    # ---- update --------------------------------------------------------------------------
+    def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, float]:
+        b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)
+        v_loss, info = self.value_loss(b)
+        self.value_opt.zero_grad(set_to_none=True)
+        v_loss.backward()
+        self.value_opt.step()
+        polyak_update(self.target_value, self.value, self.cfg.tau)
+        a_loss, a_info = self.actor_loss(b)
+        self.actor_opt.zero_grad(set_to_none=True)
+        a_loss.backward()
+        self.actor_opt.step()
+        self.step += 1
+        info.update(a_info)
+        return info
+
+    # ---- acting --------------------------------------------------------------------------
+    @torch.inference_mode()
+    def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,
+            generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Batched actions (clipped to [-1, 1]), subgoal latents and decoded subgoals, far->near."""
+        with self.autocast():
+            e_o, e_g = self.policy.embed(obs, goals, self.value)
+            _, filled, action = self.policy.generate(e_o, e_g, temperature, generator)
+            latents = from_generation_order(filled, self.cfg.generation_order)
+            decoded = self.decoder(latents)
+        return {"actions": action.float().clamp(-1.0, 1.0), "latents": latents.float(), "subgoals": decoded.float()}
+
+    # ---- state ---------------------------------------------------------------------------
+    def modules(self) -> dict[str, nn.Module]:
+        return {"value": self.value, "target_value": self.target_value, "policy": self.policy, "decoder": self.decoder}
+
+    def state_dict(self) -> dict[str, Any]:
+        state: dict[str, Any] = {k: m.state_dict() for k, m in self.modules().items()}
+        state["value_opt"] = self.value_opt.state_dict()
+        state["actor_opt"] = self.actor_opt.state_dict()
+        state["step"] = self.step
+        return state
+
+    def load_state_dict(self, state: dict[str, Any], with_optimizers: bool = True) -> None:
+        for k, m in self.modules().items():
+            m.load_state_dict(state[k])
+        if with_optimizers:
+            self.value_opt.load_state_dict(state["value_opt"])
+            self.actor_opt.load_state_dict(state["actor_opt"])
+        self.step = int(state["step"])
+

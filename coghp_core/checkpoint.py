@@ -1,0 +1,86 @@
+"""Checkpoints: atomic writes, and loads that never execute code (`torch.load(weights_only=True)`)."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from coghp_core.errors import CheckpointError
+
+FORMAT_VERSION = 1
+CHECKPOINT_NAME = "checkpoint.pt"
+REQUIRED_KEYS = ("format_version", "agent", "env_name", "config", "obs_dim", "action_dim", "state", "step")
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Call `write(file_object)` on a temporary file next to `path`, then rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    atomic_write_bytes(path, lambda f: f.write(text.encode()))
+
+
+def write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    payload = dict(payload, format_version=FORMAT_VERSION)
+    atomic_write_bytes(path, lambda f: torch.save(payload, f))
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A run directory or a checkpoint file -> the checkpoint file."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / CHECKPOINT_NAME
+    if not p.exists():
+        raise CheckpointError(f"no checkpoint at {p}: pass a run directory made by `coghp train` or its {CHECKPOINT_NAME}")
+    return p
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    p = resolve_checkpoint(path)
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # truncated zip, pickle with code, random bytes...
+        raise CheckpointError(f"{p} is not a readable checkpoint ({type(exc).__name__}); "
+                              "it may be truncated or corrupt: resume from another run or retrain") from None
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"{p} does not hold a coghp checkpoint (found {type(payload).__name__})")
+    missing = [k for k in REQUIRED_KEYS if k not in payload]
+    if missing:
+        raise CheckpointError(f"{p} is missing {', '.join(missing)}: not a coghp checkpoint")
+    if payload["format_version"] != FORMAT_VERSION:
+        raise CheckpointError(f"{p} has checkpoint format {payload['format_version']}, this coghp reads {FORMAT_VERSION}")
+    return payload
+
+
+def build_agent(payload: dict[str, Any], device: str = "cpu", with_optimizers: bool = True):
+    """Recreate the agent stored in a loaded checkpoint (weights checked against the config)."""
+    from coghp_core.agents import get_agent
+
+    agent_cls, cfg_cls = get_agent(payload["agent"])
+    cfg = cfg_cls.from_dict(payload["config"])
+    agent = agent_cls(payload["obs_dim"], payload["action_dim"], cfg, device=device)
+    try:
+        agent.load_state_dict(payload["state"], with_optimizers=with_optimizers)
+    except (RuntimeError, KeyError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0][:200]
+        raise CheckpointError(f"checkpoint weights do not match its config ({first}); the file is inconsistent") from None
+    return agent

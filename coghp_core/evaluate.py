@@ -1,0 +1,158 @@
+"""Evaluate a run or checkpoint with OGBench's protocol.
+
+The 5 evaluation tasks (`env.reset(options=dict(task_id=i))`), success = `info['success']` at the
+end of the episode, the environment's own step limit, deterministic actions (temperature 0).
+All episodes of a task step together: the policy runs once per step for every live episode.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
+from coghp_core.errors import ConfigError
+
+ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
+NUM_TASKS = 5
+
+
+def make_env(env_name: str):
+    import ogbench
+
+    return ogbench.make_env_and_datasets(env_name, env_only=True)
+
+
+def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
+    """Wrap an agent's batched `act` as numpy in -> numpy out."""
+    gen = torch.Generator().manual_seed(seed)
+
+    def act(obs: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
+        out = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=agent.device),
+                        torch.as_tensor(goals, dtype=torch.float32, device=agent.device), temperature, gen)
+        return {k: v.cpu().numpy() for k, v in out.items()}
+
+    return act
+
+
+def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = True,
+             record: bool = False) -> dict[str, Any]:
+    """Run one episode per env on `task_id`; returns successes and (if `record`) episode 0's trace."""
+    n = len(envs)
+    obs, goals = [], []
+    for i, env in enumerate(envs):
+        ob, info = env.reset(seed=seed + i, options=dict(task_id=task_id, render_goal=False))
+        obs.append(ob)
+        goals.append(info["goal"])
+    obs_arr, goal_arr = np.asarray(obs, np.float32), np.asarray(goals, np.float32)
+    live = np.ones(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    trace: dict[str, list] = {"observations": [], "subgoals": [], "actions": []}
+    steps = 0
+    while live.any():
+        idx = np.nonzero(live)[0]
+        if batched:
+            out = act(obs_arr[idx], goal_arr[idx])
+        else:
+            parts = [act(obs_arr[i:i + 1], goal_arr[i:i + 1]) for i in idx]
+            out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        if record and live[0]:
+            trace["observations"].append(obs_arr[0].copy())
+            trace["subgoals"].append(out["subgoals"][0])
+            trace["actions"].append(out["actions"][0])
+        for j, i in enumerate(idx):
+            ob, _, terminated, truncated, info = envs[i].step(out["actions"][j])
+            obs_arr[i] = ob
+            if terminated or truncated:
+                live[i] = False
+                success[i] = bool(info["success"])
+        steps += len(idx)
+    result: dict[str, Any] = {"successes": success, "env_steps": steps, "goal": goal_arr[0]}
+    if record:
+        trace["observations"].append(obs_arr[0].copy())
+        result["trace"] = {k: np.asarray(v) for k, v in trace.items()}
+    return result
+
+
+def evaluate(agent_or_act, env_name: str, tasks: list[int] | None = None, episodes: int = 50, seed: int = 0,
+             temperature: float = 0.0, batched: bool = True, record: bool = False,
+             show_progress: bool = True) -> dict[str, Any]:
+    """OGBench evaluation: per-task and overall success rates (and episode-0 traces with `record`)."""
+    tasks = tasks or list(range(1, NUM_TASKS + 1))
+    act = agent_or_act if callable(agent_or_act) else agent_act_fn(agent_or_act, temperature, seed)
+    envs = [make_env(env_name) for _ in range(episodes)]
+    per_task: dict[int, dict[str, Any]] = {}
+    traces = {}
+    t0 = time.perf_counter()
+    total_steps = 0
+    for task_id in tqdm(tasks, desc=f"eval {env_name}", disable=not show_progress, unit="task"):
+        res = run_task(envs, act, task_id, seed=seed + 1000 * task_id, batched=batched, record=record)
+        per_task[task_id] = {"success": float(res["successes"].mean()), "episodes": episodes}
+        total_steps += res["env_steps"]
+        if record:
+            traces[task_id] = dict(res["trace"], goal=res["goal"])
+    wall = time.perf_counter() - t0
+    for env in envs:
+        env.close()
+    out = {"env_name": env_name, "tasks": per_task, "overall": float(np.mean([v["success"] for v in per_task.values()])),
+           "episodes_per_task": episodes, "seed": seed, "temperature": temperature, "wall_time_s": round(wall, 2),
+           "env_steps": total_steps, "episodes_per_s": round(len(tasks) * episodes / wall, 3)}
+    if record:
+        out["traces"] = traces
+    return out
+
+
+def format_table(result: dict[str, Any]) -> str:
+    lines = [f"{result['env_name']}  ({result['episodes_per_task']} episodes per task, temperature {result['temperature']})",
+             "task  success"]
+    lines += [f"{t:>4}  {v['success'] * 100:6.1f} %" for t, v in result["tasks"].items()]
+    lines.append(f" all  {result['overall'] * 100:6.1f} %")
+    return "\n".join(lines)
+
+
+def parse_tasks(text: str | None) -> list[int] | None:
+    if not text:
+        return None
+    try:
+        tasks = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise ConfigError(f"--tasks expects comma-separated task ids like 1,2,5, got {text!r}") from None
+    bad = [t for t in tasks if not 1 <= t <= NUM_TASKS]
+    if bad:
+        raise ConfigError(f"task ids must be 1..{NUM_TASKS}, got {bad}")
+    return tasks
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_path", metavar="RUN_OR_CHECKPOINT", help="run directory or checkpoint.pt")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per task (OGBench's paper protocol: 50)")
+    p.add_argument("--tasks", help="comma-separated evaluation task ids (default: 1,2,3,4,5)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--temperature", type=float, default=0.0, help="0: deterministic (Gaussian means)")
+    p.add_argument("--unbatched", action="store_true", help="one policy call per episode per step (for timing)")
+    p.add_argument("--json", dest="json_out", help="write the results as JSON here")
+    p.add_argument("--env", dest="env_name", help="evaluate on another env than the one trained on")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    payload = load_checkpoint(args.run_path)
+    agent = build_agent(payload, with_optimizers=False)
+    env_name = args.env_name or payload["env_name"]
+    result = evaluate(agent, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
+                      temperature=args.temperature, batched=not args.unbatched)
+    result["step"] = int(payload["step"])
+    print(format_table(result))
+    print(f"{result['episodes_per_s']} episodes/s, {result['wall_time_s']} s")
+    if args.json_out:
+        write_json(Path(args.json_out), result)
+        print(f"wrote {args.json_out}")
+    return 0
