@@ -18,6 +18,19 @@ RANDOM_GOAL = 0
 SUPPORTED_PREFIXES = ("pointmaze-", "antmaze-", "cube-")
 
 
+def _pinned_action_space(u):
+    """The action space the env samples its reset-time random actions from, made seedable.
+
+    Manipspace envs build a new, unseeded Box on every `action_space` access, so their goal
+    observation (taken after two random actions) could not be reproduced; this instance gets a
+    subclass whose `action_space` is one fixed Box. Maze envs keep theirs already.
+    """
+    space = u.action_space
+    if isinstance(getattr(type(u), "action_space", None), property):
+        u.__class__ = type(type(u).__name__, (type(u),), {"action_space": property(lambda self: space)})
+    return space
+
+
 @dataclass(frozen=True)
 class Scene:
     """Static geometry for visualisation: axis-aligned boxes in world coordinates (metres)."""
@@ -42,12 +55,19 @@ class StepResult:
         return self.terminated or self.truncated
 
 
+def evaluation_seed(seed: int, task_id: int, episode: int) -> int:
+    """Seed of the `episode`-th episode (from 0) of a task: `coghp eval`'s convention, so that the
+    ROS loop replays exactly the episodes `coghp eval` runs."""
+    return seed + 1000 * task_id + episode
+
+
 class Simulation:
     """One OGBench environment, made by dataset name (e.g. `pointmaze-medium-navigate-v0`).
 
-    Determinism: the first reset seeds the environment and NumPy's global generator with `seed`
-    (OGBench draws the start/goal noise of mazes from the global generator); later resets continue
-    both streams, so a run of episodes is reproducible from `seed` alone.
+    Determinism: a reset with a seed (and the first reset, with the constructor's `seed`) seeds the
+    environment, its action space and NumPy's global generator; OGBench draws the maze start/goal
+    noise from the global generator and the pre-goal "stabilising" random actions from the action
+    space. Resets without a seed continue those streams.
     """
 
     def __init__(self, env_name: str, seed: int = 0) -> None:
@@ -71,6 +91,7 @@ class Simulation:
         # Control period: gymnasium MujocoEnv exposes `dt`; manipspace stores its control timestep.
         self.dt = float(getattr(self._u, "dt", None) or self._u._control_timestep)
         self.num_tasks = int(self._u.num_tasks)
+        self._action_space = _pinned_action_space(self._u)
         self._rng = np.random.default_rng(self.seed)
         self._seeded = False
         self._info: dict = {}
@@ -92,6 +113,7 @@ class Simulation:
             seed = self.seed
         if seed is not None:
             np.random.seed(seed)
+            self._action_space.seed(seed)
             self._rng = np.random.default_rng(seed)
             self._seeded = True
         if task_id == RANDOM_GOAL:

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 
 from coghp_core.errors import CoGHPError
 from coghp_ros.messages import InvalidMessage, subgoals_from_msg
-from sim_bridge.sim import Simulation, StepResult
+from sim_bridge.sim import Simulation, StepResult, evaluation_seed
 
 NODE_NAME = "sim_node"
 MODES = ("lockstep", "realtime")
@@ -76,8 +76,8 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
         "lockstep: one step per received action (deterministic); realtime: step at the env's control "
         "rate with the newest action", ParameterType.PARAMETER_STRING, constraints="one of: lockstep, realtime")),
     "seed": (0, _descriptor(
-        "seed of the environment and of NumPy's global generator, applied at the first reset",
-        ParameterType.PARAMETER_INTEGER)),
+        "base seed: episode k (from 0) of task t is seeded with seed + 1000·t + k, as `coghp eval` seeds "
+        "its episodes; ~/reset replays the current episode's seed", ParameterType.PARAMETER_INTEGER)),
     "episodes": (0, _descriptor(
         "episodes to run (per task when task_id is -1), then exit; 0 = run until stopped",
         ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
@@ -142,7 +142,8 @@ class SimNode(Node):
         self.action_timeout: float = p["action_timeout"]
         self.goal_delay: float = p["goal_delay"]
         self.frame_id: str = p["frame_id"]
-        self.sim = Simulation(p["env"], seed=p["seed"])
+        self.seed: int = p["seed"]
+        self.sim = Simulation(p["env"])
         if self.task_param > self.sim.num_tasks:
             raise CoGHPError(f"task_id {self.task_param} out of range for {p['env']}: 1..{self.sim.num_tasks}, "
                              f"0 (random) or -1 (all)")
@@ -188,11 +189,14 @@ class SimNode(Node):
             f"action {self.sim.action_dim}, observation {self.sim.obs_dim}; waiting for a policy")
 
     # --- episode flow -----------------------------------------------------------------------
-    def _task_for(self, episode: int) -> int:
+    def _task_for(self, episode: int) -> tuple[int, int]:
+        """(task id, index of this episode within its task) of the run's `episode`-th episode."""
         if self.task_param != ALL_TASKS:
-            return self.task_param
-        per_task = self.episodes_param or 1  # unbounded runs cycle through the tasks one by one
-        return 1 + (episode // per_task) % self.sim.num_tasks
+            return self.task_param, episode
+        n = self.sim.num_tasks
+        if self.episodes_param:  # task by task, as coghp eval runs them
+            return 1 + episode // self.episodes_param, episode % self.episodes_param
+        return 1 + episode % n, episode // n  # unbounded: cycle through the tasks one episode at a time
 
     def _policy_connected(self) -> bool:
         return (self.obs_pub.get_subscription_count() > 0 and self.action_sub.get_publisher_count() > 0
@@ -203,8 +207,8 @@ class SimNode(Node):
         self._awaiting_action = False
         self._latest_action = None
         self._acted_state = None
-        task = self._task_for(self.episode)
-        obs, goal = self.sim.reset(task)
+        task, k = self._task_for(self.episode)
+        _, goal = self.sim.reset(task, seed=evaluation_seed(self.seed, task, k))
         if self.recorder:
             self.recorder.start_episode(self.episode, task, goal)
         if self.publish_goal:
@@ -327,7 +331,7 @@ class SimNode(Node):
                                       throttle_duration_sec=5.0)
 
     def _on_subgoals(self, msg: Float32MultiArray) -> None:
-        if self.recorder is None or self._acted_state is None:
+        if self.recorder is None or not self._started:
             return
         try:
             chain = subgoals_from_msg(msg)
@@ -338,7 +342,8 @@ class SimNode(Node):
             self.get_logger().warning(f"subgoals rejected: rows of {chain.shape[1]} values, expected "
                                       f"{self.sim.obs_dim} finite", throttle_duration_sec=1.0)
             return
-        state, step = self._acted_state
+        # A chain answers the state its action answered; one that overtook its action answers the current one.
+        state, step = self._acted_state or (self.sim.observation, self.total_steps)
         self.recorder.log_subgoals(chain, state, step=step)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -6,7 +6,7 @@ import pytest
 
 from coghp_core.errors import ConfigError
 from coghp_ros.rerun_log import chain_points
-from sim_bridge.sim import Simulation
+from sim_bridge.sim import Simulation, evaluation_seed
 
 MAZE = "pointmaze-medium-navigate-v0"
 
@@ -69,6 +69,17 @@ def _rollout(sim: Simulation, tasks: list[int], steps: int) -> list[np.ndarray]:
         for _ in range(steps):
             out.append(sim.step(rng.uniform(-1, 1, sim.action_dim)).observation)
     return out
+
+
+def test_evaluation_seed_convention():
+    assert evaluation_seed(0, 1, 0) == 1000 and evaluation_seed(7, 3, 4) == 3011
+
+
+def test_seeded_reset_replays_the_episode(maze):
+    a = maze.reset(3, seed=42)
+    maze.step([1.0, 1.0])
+    b = maze.reset(3, seed=42)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
 def test_same_seed_same_run_other_seed_other_run():
@@ -149,7 +160,12 @@ def test_cube_single_task_goal_and_workspace():
     sim = Simulation("cube-single-play-v0", seed=0)
     assert sim.max_episode_steps == 200 and sim.action_dim == 5 and sim.obs_dim == 28
     assert sim.dt == pytest.approx(0.05)
-    _, goal = sim.reset(2)
+    obs, goal = sim.reset(2, seed=11)
+    # Its goal observation follows random "stabilising" actions: seeded, it replays exactly.
+    obs2, goal2 = sim.reset(2, seed=11)
+    np.testing.assert_array_equal(goal, goal2)
+    np.testing.assert_array_equal(obs, obs2)
+    assert not np.array_equal(sim.reset(2, seed=12)[1], goal)
     target = sim.env.unwrapped.task_infos[1]["goal_xyzs"][0]
     np.testing.assert_allclose(chain_points(sim.env_name, goal)[0], target, atol=0.01)
     r = sim.step([np.nan] * 5)

@@ -21,7 +21,7 @@ from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
 
 from coghp_ros.messages import subgoals_to_msg
-from sim_bridge.sim import Simulation
+from sim_bridge.sim import Simulation, evaluation_seed
 
 SIM_NODE = str(Path(sys.executable).with_name("sim_node"))
 ENV = "pointmaze-medium-navigate-v0"
@@ -43,8 +43,8 @@ def bad_action(i: int):
 
 def reference_episode(task: int) -> tuple[np.ndarray, list, list[np.ndarray], bool]:
     """The same episode in-process: goal, the actions sent, observations after each step, success."""
-    sim = Simulation(ENV, seed=SEED)
-    obs, goal = sim.reset(task)
+    sim = Simulation(ENV)
+    obs, goal = sim.reset(task, seed=evaluation_seed(SEED, task, 0))
     actions, observations = [], [obs]
     while not sim.done:
         a = bad_action(len(actions))
@@ -185,11 +185,7 @@ def test_lockstep_episode_matches_the_plain_simulation(ros_env, procs, tmp_path)
 
 
 def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, procs):
-    ref = Simulation(ENV, seed=SEED)
-    first, _ = ref.reset(1)
-    ref.step([1.0, 0.0])
-    ref.step([1.0, 0.0])
-    second, second_goal = ref.reset(1)  # the seeded streams continue: a new start, as the node's reset
+    first, goal = Simulation(ENV).reset(1, seed=evaluation_seed(SEED, 1, 0))
     client = Client([[1.0, 0.0]] * 2)
     try:
         proc = start_sim(ros_env, task_id=1, episodes=0)
@@ -202,8 +198,11 @@ def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, pr
         client.spin_until(lambda: future.done() and len(client.obs) >= 4, proc)
         assert future.result().success, future.result().message
         assert "episode 1 restarted (task 1)" == future.result().message
-        np.testing.assert_array_equal(client.obs[3], second)
-        np.testing.assert_array_equal(client.goals[-1], second_goal)
+        # The episode starts over from its own seed: the same start and goal again.
+        np.testing.assert_array_equal(client.obs[3], first)
+        assert len(client.goals) == 2
+        np.testing.assert_array_equal(client.goals[-1], goal)
+        assert not np.array_equal(client.obs[2], first)  # it had moved
         assert client.clock[-1] == 2 * 100_000_000  # sim time keeps running across resets
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
@@ -214,23 +213,32 @@ def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, pr
     assert "summary: no episode finished" in out
 
 
-def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs):
+def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs, tmp_path):
+    rrd = tmp_path / "realtime.rrd"
     client = Client()  # answers nothing: one action is sent by hand below
     try:
-        proc = start_sim(ros_env, task_id=2, mode="realtime", action_timeout=0.3, episodes=0)
+        proc = start_sim(ros_env, task_id=2, mode="realtime", action_timeout=1.0, episodes=0, rrd_path=str(rrd))
         procs.append(proc)
         client.spin_until(lambda: len(client.obs) >= 3, proc)
-        assert len(client.obs) >= 3  # stepping without any action: the zero action
-        start = client.obs[-1]
-        client.action_pub.publish(Float32MultiArray(data=[0.0, 1.0]))
-        # It moves while the action is fresh, then stands still once it is stale.
-        client.spin_until(lambda: len(client.obs) > 10 and client.obs[-1][1] > start[1]
-                          and np.array_equal(client.obs[-1], client.obs[-2]), proc)
-        moved = client.obs[-1][1] - start[1]
-        assert moved > 0.2 - 1e-5  # at least one step of 0.2·1.0 upwards
-        assert np.array_equal(client.obs[-1], client.obs[-2])
+        assert len(client.obs) >= 3  # stepping without any action
+        sent_at = len(client.obs)
+        client.action_pub.publish(Float32MultiArray(data=[0.0, 0.5]))
+        # Timer ticks are never early, so 25 more steps take at least 2.5 s: the action is stale by then.
+        client.spin_until(lambda: len(client.obs) >= sent_at + 25, proc)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
         client.close()
     assert proc.returncode == 0 and "Traceback" not in err
+    from rerun.chunk import RrdReader
+
+    applied = [a for chunk in RrdReader(rrd).stream() if chunk.entity_path == "/action"
+               for a in chunk.to_record_batch().column("Scalars:scalars").to_pylist()]
+    assert len(applied) >= sent_at + 25
+    kinds = [tuple(a) for a in applied]
+    # Zero actions, then the newest action for as long as it was fresh, then zeros again.
+    first = kinds.index((0.0, 0.5))
+    last = len(kinds) - 1 - kinds[::-1].index((0.0, 0.5))
+    assert first >= 2 and set(kinds[:first]) == {(0.0, 0.0)}
+    assert set(kinds[first:last + 1]) == {(0.0, 0.5)}
+    assert set(kinds[last + 1:]) == {(0.0, 0.0)} and len(kinds) - last > 5
