@@ -41,15 +41,25 @@ def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
     return act
 
 
+def episode_seed(seed: int, task_id: int, episode: int) -> int:
+    """The reset seed of episode `episode` of `task_id` (sim_node uses the same, so runs replay)."""
+    return seed + 1000 * task_id + episode
+
+
 def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = True,
              record: bool = False) -> dict[str, Any]:
-    """Run one episode per env on `task_id`; returns successes and (if `record`) episode 0's trace."""
+    """Run one episode per env on `task_id` (env i reset with `seed + i`); returns successes and
+    (if `record`) episode 0's trace."""
     n = len(envs)
     obs, goals = [], []
+    saved = np.random.get_state()
     for i, env in enumerate(envs):
+        # OGBench's resets draw their noise from numpy's global RNG, not only from `seed`.
+        np.random.seed(seed + i)
         ob, info = env.reset(seed=seed + i, options=dict(task_id=task_id, render_goal=False))
         obs.append(ob)
         goals.append(info["goal"])
+    np.random.set_state(saved)
     obs_arr, goal_arr = np.asarray(obs, np.float32), np.asarray(goals, np.float32)
     live = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
@@ -92,7 +102,7 @@ def evaluate(agent_or_act, env_name: str, tasks: list[int] | None = None, episod
     t0 = time.perf_counter()
     total_steps = 0
     for task_id in tqdm(tasks, desc=f"eval {env_name}", disable=not show_progress, unit="task"):
-        res = run_task(envs, act, task_id, seed=seed + 1000 * task_id, batched=batched, record=record)
+        res = run_task(envs, act, task_id, seed=episode_seed(seed, task_id, 0), batched=batched, record=record)
         per_task[task_id] = {"success": float(res["successes"].mean()), "episodes": episodes}
         total_steps += res["env_steps"]
         if record:
