@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One entry point for a fresh machine: installs everything into .venv (PyPI only, pinned), then
+#   scripts/run.sh main   runs the main job (the closed-loop demo, or the quickstart pipeline)
+#   scripts/run.sh test   runs the whole test suite
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# DDS discovery stays on loopback with a private domain for everything started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
+
+PY="${PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -r requirements-test.txt
+.venv/bin/python -m pip install -q --no-deps -e .
+# The rerun viewer binary collects usage analytics unless told not to; nothing may leave the machine.
+.venv/bin/rerun analytics disable >/dev/null 2>&1 || true
+
+case "${1:-main}" in
+  main)
+    if .venv/bin/coghp --help | grep -q " demo "; then
+      exec .venv/bin/coghp demo "${@:2}"
+    fi
+    exec .venv/bin/coghp quickstart "${@:2}"
+    ;;
+  test)
+    exec .venv/bin/python -m pytest -q tests "${@:2}"
+    ;;
+  *)
+    echo "usage: scripts/run.sh [main|test] [extra args]" >&2
+    exit 2
+    ;;
+esac
