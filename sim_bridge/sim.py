@@ -70,7 +70,8 @@ class Simulation:
     space. Resets without a seed continue those streams.
     """
 
-    def __init__(self, env_name: str, seed: int = 0) -> None:
+    def __init__(self, env_name: str, seed: int = 0, max_steps: int = 0) -> None:
+        """`max_steps`: end episodes earlier than the env's registered limit (0: the limit itself)."""
         if not env_name.startswith(SUPPORTED_PREFIXES):
             raise ConfigError(f"unsupported env {env_name!r}: use an OGBench dataset name starting with "
                               f"{', '.join(SUPPORTED_PREFIXES)} (e.g. pointmaze-medium-navigate-v0)")
@@ -84,7 +85,10 @@ class Simulation:
         self.seed = int(seed)
         self._u = self.env.unwrapped
         self.is_maze = hasattr(self._u, "maze_map")
-        self.max_episode_steps = int(self.env.spec.max_episode_steps)
+        registered = int(self.env.spec.max_episode_steps)
+        if not 0 <= max_steps <= registered:
+            raise ConfigError(f"max_steps {max_steps} out of range: 1..{registered} ({env_name}'s limit) or 0")
+        self.max_episode_steps = max_steps or registered
         self.action_dim = int(self.env.action_space.shape[0])
         self._low = self.env.action_space.low.astype(np.float64)
         self._high = self.env.action_space.high.astype(np.float64)
@@ -130,17 +134,22 @@ class Simulation:
         return self.observation, self.goal
 
     def validate(self, action) -> tuple[np.ndarray, str]:
-        """(action to apply, reason it was rejected or ''). Bad input becomes the zero action."""
+        """(action to apply, reason it was rejected or ''). Bad input becomes the zero action.
+
+        The action goes to the env as float32, the action space's dtype, as OGBench's evaluation passes
+        it: pointmaze computes 0.2·action in the action's precision, so float64 would drift by an ulp.
+        """
+        zero = np.zeros(self.action_dim, dtype=np.float32)
         try:
             a = np.asarray(action, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError):
-            return np.zeros(self.action_dim), "action is not numeric"
+            return zero, "action is not numeric"
         if a.shape[0] != self.action_dim:
-            return np.zeros(self.action_dim), f"action has {a.shape[0]} values, expected {self.action_dim}"
+            return zero, f"action has {a.shape[0]} values, expected {self.action_dim}"
         if not np.all(np.isfinite(a)):
-            return np.zeros(self.action_dim), "action contains NaN or Inf"
+            return zero, "action contains NaN or Inf"
         # OGBench's evaluation clips to the action space; pointmaze itself would not (it adds 0.2·a to qpos).
-        return np.clip(a, self._low, self._high), ""
+        return np.clip(a, self._low, self._high).astype(np.float32), ""
 
     def step(self, action) -> StepResult:
         if self.done:
@@ -150,8 +159,9 @@ class Simulation:
         self._info = info
         self.observation = np.asarray(ob, dtype=np.float32)
         self.episode_step += 1
+        truncated = bool(truncated) or self.episode_step >= self.max_episode_steps
         self.done = bool(terminated or truncated)
-        return StepResult(self.observation, bool(info["success"]), bool(terminated), bool(truncated),
+        return StepResult(self.observation, bool(info["success"]), bool(terminated), truncated,
                           self.episode_step, applied, reason)
 
     def agent_pose(self) -> tuple[np.ndarray, np.ndarray]:

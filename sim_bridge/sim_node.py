@@ -81,6 +81,9 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "episodes": (0, _descriptor(
         "episodes to run (per task when task_id is -1), then exit; 0 = run until stopped",
         ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
+    "max_steps": (0, _descriptor(
+        "end each episode after at most this many steps, up to the env's registered limit (quick smoke "
+        "runs); 0 = that limit", ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
     "publish_goal": (True, _descriptor(
         "publish the episode's goal state on /coghp/goal at each reset", ParameterType.PARAMETER_BOOL)),
     "rrd_path": ("", _descriptor(
@@ -143,7 +146,7 @@ class SimNode(Node):
         self.goal_delay: float = p["goal_delay"]
         self.frame_id: str = p["frame_id"]
         self.seed: int = p["seed"]
-        self.sim = Simulation(p["env"])
+        self.sim = Simulation(p["env"], max_steps=p["max_steps"])
         if self.task_param > self.sim.num_tasks:
             raise CoGHPError(f"task_id {self.task_param} out of range for {p['env']}: 1..{self.sim.num_tasks}, "
                              f"0 (random) or -1 (all)")
@@ -163,6 +166,7 @@ class SimNode(Node):
         self._started = False
         self._awaiting_action = False  # lockstep: an observation is out and its action is due
         self._acted_state: tuple[np.ndarray, int] | None = None  # (state, step) the newest action answered
+        self._episode_obs_sent = False  # whether this episode's first observation is out
         self._latest_action: tuple[np.ndarray, float] | None = None  # realtime: (data, wall time)
         self._obs_timer = None
         self._obs_sent_at = 0.0
@@ -176,7 +180,8 @@ class SimNode(Node):
         # The action subscription is created first so that, when an action and its subgoals are both
         # waiting, the action is taken first and the subgoals are recorded against its state.
         self.action_sub = self.create_subscription(Float32MultiArray, "/coghp/action", self._on_action, STREAM_QOS)
-        self.create_subscription(Float32MultiArray, "/coghp/subgoals", self._on_subgoals, STREAM_QOS)
+        if self.recorder:  # the policy publishes its chains only while someone listens
+            self.create_subscription(Float32MultiArray, "/coghp/subgoals", self._on_subgoals, STREAM_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._wait_timer = self.create_timer(0.05, self._on_wait_for_policy)
         self._step_timer = None
@@ -207,6 +212,7 @@ class SimNode(Node):
         self._awaiting_action = False
         self._latest_action = None
         self._acted_state = None
+        self._episode_obs_sent = False
         task, k = self._task_for(self.episode)
         _, goal = self.sim.reset(task, seed=evaluation_seed(self.seed, task, k))
         if self.recorder:
@@ -225,6 +231,7 @@ class SimNode(Node):
 
     def _send_observation(self) -> None:
         self.obs_pub.publish(_array_msg(self.sim.observation, "state"))
+        self._episode_obs_sent = True
         self._awaiting_action = self.mode == "lockstep"
         self._obs_sent_at = time.monotonic()
 
@@ -331,7 +338,7 @@ class SimNode(Node):
                                       throttle_duration_sec=5.0)
 
     def _on_subgoals(self, msg: Float32MultiArray) -> None:
-        if self.recorder is None or not self._started:
+        if not self._episode_obs_sent:  # it answers the previous episode's last state, which is gone
             return
         try:
             chain = subgoals_from_msg(msg)
@@ -342,7 +349,8 @@ class SimNode(Node):
             self.get_logger().warning(f"subgoals rejected: rows of {chain.shape[1]} values, expected "
                                       f"{self.sim.obs_dim} finite", throttle_duration_sec=1.0)
             return
-        # A chain answers the state its action answered; one that overtook its action answers the current one.
+        # A chain answers the state its action answered (it is published right after the action); one
+        # that overtook the episode's first action answers the current state.
         state, step = self._acted_state or (self.sim.observation, self.total_steps)
         self.recorder.log_subgoals(chain, state, step=step)
 
@@ -368,7 +376,11 @@ class SimNode(Node):
 def main(args: list[str] | None = None) -> int:
     # Headless: MuJoCo's GLFW probe and gymnasium's float32 casts warn on every start; neither matters here.
     warnings.filterwarnings("ignore", module=r"glfw|gymnasium(\..*)?")
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
+        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        return 2
     node: SimNode | None = None
     code = 0
     try:

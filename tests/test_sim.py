@@ -101,6 +101,16 @@ def test_episode_ends_at_the_registered_step_limit():
         sim.step([0.0, 0.0])
 
 
+def test_max_steps_cuts_episodes_short():
+    sim = Simulation(MAZE, max_steps=7)
+    sim.reset(1)
+    results = [sim.step([0.0, 0.0]) for _ in range(7)]
+    assert [r.done for r in results] == [False] * 6 + [True]
+    assert results[-1].truncated and results[-1].step == 7
+    with pytest.raises(ConfigError, match="1..1000"):
+        Simulation(MAZE, max_steps=1001)
+
+
 def test_success_when_the_agent_stands_on_the_goal():
     sim = Simulation(MAZE, seed=2)
     _, goal = sim.reset(4)

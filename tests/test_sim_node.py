@@ -242,3 +242,98 @@ def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs, tmp
     assert first >= 2 and set(kinds[:first]) == {(0.0, 0.0)}
     assert set(kinds[first:last + 1]) == {(0.0, 0.5)}
     assert set(kinds[last + 1:]) == {(0.0, 0.0)} and len(kinds) - last > 5
+
+
+# --- the closed loop with the real policy node -------------------------------------------------
+
+@pytest.fixture(scope="session")
+def tiny_policy(tiny_pointmaze, tmp_path_factory) -> Path:
+    """An exported CoGHP policy after 2 updates: untrained, but made by the real train → export path."""
+    out = tmp_path_factory.mktemp("policy")
+    coghp = str(Path(sys.executable).with_name("coghp"))
+    subprocess.run([coghp, "train", "--env", ENV, "--steps", "2", "--dataset-dir", str(tiny_pointmaze),
+                    "--out", str(out / "run"), "--threads", "1", "--log-every", "1", "--ckpt-every", "2"],
+                   check=True, capture_output=True)
+    subprocess.run([coghp, "export", str(out / "run"), "--out", str(out / "policy")], check=True, capture_output=True)
+    return out / "policy"
+
+
+def coghp_eval_traces(policy_dir: Path, seed: int, steps: int) -> dict[int, dict[str, np.ndarray]]:
+    """Episode 0 of every task through `coghp eval`'s own episode loop, with the exported policy."""
+    import ogbench
+    import torch
+
+    from coghp_core.evaluate import run_task
+    from coghp_core.runtime import Policy
+
+    threads = torch.get_num_threads()
+    policy = Policy.load(policy_dir, num_threads=1)  # as policy_node runs it
+
+    def act(obs: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
+        outs = [policy.act(o, g) for o, g in zip(obs, goals, strict=True)]
+        return {"actions": np.stack([o.action for o in outs]), "subgoals": np.stack([o.subgoals for o in outs])}
+
+    traces = {}
+    try:
+        for task in range(1, 6):
+            env = ogbench.make_env_and_datasets(ENV, env_only=True, max_episode_steps=steps)
+            # OGBench draws the maze start/goal noise from NumPy's global generator, which
+            # env.reset(seed=...) does not touch; sim_node seeds both with the episode's seed.
+            np.random.seed(evaluation_seed(seed, task, 0))
+            traces[task] = run_task([env], act, task, seed=seed + 1000 * task, record=True)["trace"]
+    finally:
+        torch.set_num_threads(threads)
+    return traces
+
+
+def rrd_by_episode(path: Path, entity: str, column: str) -> dict[int, list[tuple[int, list]]]:
+    """{episode: [(step, value), ...]} of one column, steps ascending."""
+    from rerun.chunk import RrdReader
+
+    out: dict[int, list] = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity:
+            b = chunk.to_record_batch()
+            if column in b.schema.names:
+                for e, s, v in zip(b.column("episode").to_pylist(), b.column("step").to_pylist(),
+                                   b.column(column).to_pylist(), strict=True):
+                    out.setdefault(e, []).append((s, v))
+    return {e: sorted(v, key=lambda sv: sv[0]) for e, v in out.items()}
+
+
+def test_demo_closed_loop_replays_coghp_eval_step_for_step(ros_env, tiny_policy, tmp_path, capsys):
+    import argparse
+
+    from coghp_core import demo
+    from coghp_ros.rerun_log import chain_points
+
+    seed, steps = 3, 20
+    rrd = tmp_path / "demo.rrd"
+    args = argparse.Namespace(policy=tiny_policy, env_name=None, episodes=1, rrd=rrd, seed=seed, max_steps=steps,
+                              domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    assert demo.run(args) == 0
+    out = capsys.readouterr().out
+    for task in range(1, 6):  # 20 steps are far too few for any evaluation task's goal
+        assert f"episode {task}/5 task {task}: failure after {steps} steps" in out
+    assert "summary: 0/5 episodes succeeded (0.0%); task 1: 0/1, task 2: 0/1" in out
+    assert f"recording: {rrd}" in out
+
+    traces = coghp_eval_traces(tiny_policy, seed, steps)
+    actions = rrd_by_episode(rrd, "/action", "Scalars:scalars")
+    chains = rrd_by_episode(rrd, "/world/subgoals", "Points3D:positions")
+    assert sorted(actions) == [0, 1, 2, 3, 4]
+    recorded_chains = 0
+    for episode, task in enumerate(range(1, 6)):
+        ref = traces[task]
+        # The same actions, bit for bit, step for step: policy_node over ROS == coghp eval's loop.
+        got = np.array([v for _, v in actions[episode]])
+        np.testing.assert_array_equal(got, ref["actions"].astype(np.float64))
+        # Each decoded chain was recorded at the step of the state it was generated from.
+        first_step = actions[episode][0][0] - 1
+        for step, positions in chains.get(episode, []):
+            t = step - first_step
+            want = chain_points(ENV, ref["subgoals"][t])[::-1]  # stored nearest first
+            np.testing.assert_allclose(positions, want, atol=1e-5)
+            recorded_chains += 1
+    # Every chain but each episode's last (it arrives after the episode ended) is in the recording.
+    assert recorded_chains >= 5 * (steps - 1)

@@ -1,0 +1,180 @@
+"""Run the closed loop: an exported CoGHP policy (policy_node) drives the MuJoCo simulation (sim_node).
+
+Both nodes start as separate processes from their installed executables, on a private ROS domain
+with discovery kept on loopback. The simulation steps in lockstep with the policy through the 5
+OGBench evaluation tasks (--episodes each, seeded as `coghp eval` seeds its episodes), prints one
+line per episode and a summary, and leaves a Rerun recording of the run (replay: rerun FILE.rrd).
+Ctrl-C stops both nodes cleanly; the recording keeps what ran.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_POLICY = REPO / "policies" / "pointmaze-medium-navigate"
+STOP_TIMEOUT_S = 15.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", type=Path, default=DEFAULT_POLICY, metavar="DIR",
+                   help="exported policy directory (coghp export RUN --out DIR)")
+    p.add_argument("--env", dest="env_name", help="OGBench env to run in (default: the policy's own)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes per evaluation task (5 tasks)")
+    p.add_argument("--rrd", type=Path, default=Path("coghp-demo.rrd"), metavar="PATH",
+                   help="Rerun recording to write")
+    p.add_argument("--seed", type=int, default=0, help="base seed, as coghp eval --seed")
+    p.add_argument("--max-steps", type=int, default=0, metavar="N",
+                   help="cut each episode at N steps for a quick smoke run (0: the env's own limit)")
+    p.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                   help="ROS domain for the two nodes (default: one derived from this process, not yours)")
+
+
+def policy_env(policy_dir: Path) -> str:
+    meta = policy_dir / "policy.json"
+    if not meta.is_file():
+        raise CheckpointError(f"{policy_dir} is not an exported policy (no policy.json); make one with "
+                              "`coghp train ...` then `coghp export RUN --out DIR`, and pass --policy DIR")
+    try:
+        return str(json.loads(meta.read_text())["env_name"])
+    except (json.JSONDecodeError, KeyError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{meta} is unreadable ({exc}); re-export the policy") from None
+
+
+def check_env_fits(env_name: str, policy_dir: Path) -> None:
+    """The policy drops observations of the wrong length, which would stall lockstep: refuse up front."""
+    from sim_bridge.sim import Simulation
+
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    sim = Simulation(env_name)
+    if (sim.obs_dim, sim.action_dim) != (meta["obs_dim"], meta["action_dim"]):
+        raise ConfigError(f"{env_name} has observation {sim.obs_dim} / action {sim.action_dim}, the policy "
+                          f"expects {meta['obs_dim']} / {meta['action_dim']}")
+
+
+def executable(name: str) -> str:
+    """The installed entry point: beside this Python (a venv), else on PATH (e.g. a sourced ROS install)."""
+    here = Path(sys.executable).with_name(name)
+    found = str(here) if here.exists() else shutil.which(name)
+    if not found:
+        raise ConfigError(f"cannot find the `{name}` executable; install the package (pip install -e .) "
+                          "or source the colcon install (. install/setup.bash)")
+    return found
+
+
+def node_env(domain: int | None = None) -> dict[str, str]:
+    """Loopback-only discovery on a domain id of our own (not the caller's), unbuffered output."""
+    env = dict(os.environ)
+    if domain is None:
+        domain = 1 + os.getpid() % 100
+        if str(domain) == env.get("ROS_DOMAIN_ID", ""):
+            domain = 1 + domain % 100
+    if not 0 <= domain <= 101:  # the ids Fast DDS maps to valid ports with the default port base
+        raise ConfigError(f"--domain-id {domain} out of range 0..101")
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    return env
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    text = path.read_text(errors="replace").strip().splitlines() if path.exists() else []
+    return "\n".join(text[-lines:])
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT (the nodes' clean shutdown), then SIGKILL if it does not exit in time."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _echo(stream, out: list[str]) -> None:
+    for line in stream:
+        print(line, end="", flush=True)
+        out.append(line)
+
+
+def run(args: argparse.Namespace) -> int:
+    policy_dir = args.policy.expanduser().resolve()
+    trained_on = policy_env(policy_dir)
+    env_name = args.env_name or trained_on
+    if env_name != trained_on:
+        check_env_fits(env_name, policy_dir)
+    if args.episodes < 1 or args.max_steps < 0:
+        raise ConfigError("--episodes must be at least 1 and --max-steps at least 0")
+    rrd = args.rrd.expanduser().resolve()
+    env = node_env(args.domain_id)
+    print(f"demo: {env_name}, policy {policy_dir}, {args.episodes} episode(s) on each of the 5 evaluation "
+          f"tasks, lockstep; ROS domain {env['ROS_DOMAIN_ID']} on loopback", flush=True)
+
+    # Own sessions: a terminal Ctrl-C reaches only this process, which then stops the nodes in order
+    # (the simulation first, so it prints its summary and closes the recording).
+    popen = dict(env=env, start_new_session=True, text=True)
+    lines: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="coghp-demo-") as tmp:
+        policy_log, sim_log = Path(tmp) / "policy_node.log", Path(tmp) / "sim_node.log"
+        previous_term = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM: stop cleanly too
+        procs: list[subprocess.Popen] = []
+        echo: threading.Thread | None = None
+        try:
+            with open(policy_log, "w") as plog, open(sim_log, "w") as slog:
+                policy = subprocess.Popen(
+                    [executable("policy_node"), "--ros-args", "-p", f"policy_path:={policy_dir}"],
+                    stdout=plog, stderr=subprocess.STDOUT, **popen)
+                procs.append(policy)
+                params = dict(env=env_name, task_id=-1, episodes=args.episodes, mode="lockstep", seed=args.seed,
+                              max_steps=args.max_steps, rrd_path=rrd)
+                sim = subprocess.Popen([executable("sim_node"), "--ros-args",
+                                        *(a for k, v in params.items() for a in ("-p", f"{k}:={v}"))],
+                                       stdout=subprocess.PIPE, stderr=slog, **popen)
+                procs.append(sim)
+                echo = threading.Thread(target=_echo, args=(sim.stdout, lines), daemon=True)
+                echo.start()
+                while sim.poll() is None:
+                    if policy.poll() is not None:
+                        _stop(sim)
+                        echo.join(timeout=5)
+                        raise CoGHPError(f"policy_node exited with status {policy.returncode} before the run "
+                                         f"finished:\n{_tail(policy_log)}")
+                    try:
+                        sim.wait(timeout=0.5)
+                    except subprocess.TimeoutExpired:
+                        pass
+                echo.join(timeout=5)
+                _stop(policy)
+            if sim.returncode != 0:
+                raise CoGHPError(f"sim_node exited with status {sim.returncode}:\n{_tail(sim_log)}")
+        except KeyboardInterrupt:
+            for proc in reversed(procs):  # the simulation first: it writes the summary and the recording
+                _stop(proc)
+            if echo is not None:
+                echo.join(timeout=5)
+            print("demo: interrupted; both nodes stopped", file=sys.stderr)
+            _print_recording(rrd)
+            return 130
+        finally:
+            for proc in procs:
+                _stop(proc)
+            signal.signal(signal.SIGTERM, previous_term)
+    if not any(line.startswith("summary:") for line in lines):
+        raise CoGHPError("sim_node finished without a summary")
+    _print_recording(rrd)
+    return 0
+
+
+def _print_recording(rrd: Path) -> None:
+    if rrd.exists():
+        print(f"recording: {rrd}  (replay: rerun {rrd})", flush=True)
