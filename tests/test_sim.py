@@ -71,8 +71,11 @@ def _rollout(sim: Simulation, tasks: list[int], steps: int) -> list[np.ndarray]:
     return out
 
 
-def test_evaluation_seed_convention():
+def test_evaluation_seed_is_coghp_evals():
+    from coghp_core.evaluate import episode_seed
+
     assert evaluation_seed(0, 1, 0) == 1000 and evaluation_seed(7, 3, 4) == 3011
+    assert all(evaluation_seed(s, t, k) == episode_seed(s, t, k) for s in (0, 5) for t in range(6) for k in (0, 9))
 
 
 def test_seeded_reset_replays_the_episode(maze):

@@ -263,7 +263,7 @@ def coghp_eval_traces(policy_dir: Path, seed: int, steps: int) -> dict[int, dict
     import ogbench
     import torch
 
-    from coghp_core.evaluate import run_task
+    from coghp_core.evaluate import episode_seed, run_task
     from coghp_core.runtime import Policy
 
     threads = torch.get_num_threads()
@@ -277,10 +277,7 @@ def coghp_eval_traces(policy_dir: Path, seed: int, steps: int) -> dict[int, dict
     try:
         for task in range(1, 6):
             env = ogbench.make_env_and_datasets(ENV, env_only=True, max_episode_steps=steps)
-            # OGBench draws the maze start/goal noise from NumPy's global generator, which
-            # env.reset(seed=...) does not touch; sim_node seeds both with the episode's seed.
-            np.random.seed(evaluation_seed(seed, task, 0))
-            traces[task] = run_task([env], act, task, seed=seed + 1000 * task, record=True)["trace"]
+            traces[task] = run_task([env], act, task, seed=episode_seed(seed, task, 0), record=True)["trace"]
     finally:
         torch.set_num_threads(threads)
     return traces
