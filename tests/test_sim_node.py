@@ -334,3 +334,41 @@ def test_demo_closed_loop_replays_coghp_eval_step_for_step(ros_env, tiny_policy,
             recorded_chains += 1
     # Every chain but each episode's last (it arrives after the episode ended) is in the recording.
     assert recorded_chains >= 5 * (steps - 1)
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and text in (proc / "cmdline").read_bytes().decode(errors="replace"):
+                pids.append(int(proc.name))
+        except OSError:  # exited while we looked
+            continue
+    return pids
+
+
+def test_demo_ctrl_c_stops_both_nodes_and_keeps_the_recording(ros_env, tiny_policy, tmp_path):
+    rrd = tmp_path / "interrupted.rrd"
+    code = ("import argparse, sys; from coghp_core import demo; p = argparse.ArgumentParser(); "
+            "demo.add_arguments(p); sys.exit(demo.run(p.parse_args(sys.argv[1:])))")
+    proc = subprocess.Popen([sys.executable, "-c", code, "--policy", str(tiny_policy), "--rrd", str(rrd),
+                             "--domain-id", ros_env["ROS_DOMAIN_ID"]],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Wait until the loop runs (the simulation only records once the policy is connected).
+        end = time.monotonic() + DEADLINE
+        while time.monotonic() < end and proc.poll() is None and not (rrd.exists() and rrd.stat().st_size > 50_000):
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)  # what Ctrl-C sends
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert "Traceback" not in err and "demo: interrupted; both nodes stopped" in err
+    assert "summary: " in out and f"recording: {rrd}" in out
+    assert _processes_mentioning(str(rrd)) == []  # sim_node is gone (its command line names the file)
+    assert _processes_mentioning(f"policy_path:={tiny_policy}") == []
+    rows = rrd_rows(rrd)
+    assert rows[("/world/agent", "Points3D")] > 0 and rows[("/world/scene", "Boxes3D")] == 1
