@@ -6,6 +6,11 @@
              (pointmaze-giant H=3, lr 1e-5; cube-single feature_dim 32; cube-double/triple lr 3e-5).
 - "reference-code": "authors" plus the reference code's architecture (transposed causal mixer,
              no LayerNorm in the mixer block), to measure the difference.
+- "ablation-*" (CoGHP only): the paper's appendix ablations on top of "paper" (see ABLATIONS).
+
+Baselines (gcbc, gcivl, gciql, qrl, crl, hiql) take OGBench's published per-environment
+hyperparameters under every non-ablation preset (facts from OGBench's `impls/hyperparameters.sh`;
+its defaults, e.g. batch size 1024, are the config classes' defaults).
 """
 from __future__ import annotations
 
@@ -23,7 +28,27 @@ _COGHP_NAV = {
 }
 _COGHP_MANIP = dict(feature_dim=256, num_subgoals=1, subgoal_steps=10, subgoal_weight=0.1, goal_encoding="separate")
 
-PRESETS = ("paper", "authors", "reference-code")
+# CoGHP ablations (paper appendix), each on top of "paper". Eval-time subgoal noise is not a
+# training preset: see `coghp bench` (eval_subgoal_noise) and `coghp_core.bench.noisy_subgoal_act_fn`.
+ABLATIONS = {
+    "ablation-transformer": dict(backbone="transformer", transformer_layers=2),  # token width = feature_dim
+    "ablation-no-causal": dict(causal_mixer="none"),
+    "ablation-fixed-causal": dict(causal_mixer="fixed"),
+    "ablation-forward": dict(generation_order="forward"),  # identical to "paper" when H = 1
+    "ablation-no-teacher-forcing": dict(teacher_forcing=False),
+}
+
+PRESETS = ("paper", "authors", "reference-code", *ABLATIONS)
+
+BASELINES = ("gcbc", "gcivl", "gciql", "qrl", "crl", "hiql")
+# OGBench's published DDPG+BC coefficients (gciql, qrl, crl) per domain / dataset kind.
+_DDPG_ALPHA = {
+    "pointmaze": dict(gciql=0.003, qrl=0.0003, crl=0.03),
+    "antmaze": dict(gciql=0.3, qrl=0.003, crl=0.1),
+    "humanoidmaze": dict(gciql=0.1, qrl=0.001, crl=0.1),
+    "play": dict(gciql=1.0, qrl=0.3, crl=3.0),  # cube / scene / puzzle play data
+    "noisy": dict(gciql=0.03, qrl=0.03, crl=0.1),  # cube / scene / puzzle noisy data
+}
 
 
 def parse_env(env_name: str) -> tuple[str, str | None]:
@@ -56,11 +81,43 @@ def _coghp(env_name: str, preset: str) -> dict[str, Any]:
     return out
 
 
+def _baseline(agent: str, env_name: str) -> dict[str, Any]:
+    """OGBench's published command line for `agent` on `env_name`, as config overrides."""
+    domain, size = parse_env(env_name)
+    kind = env_name.split("-")[-2] if env_name.count("-") >= 2 else None  # navigate | stitch | explore | play | noisy
+    if kind in ("stitch", "explore"):
+        raise ConfigError(f"{env_name}: OGBench's {kind} commands draw half the actor goals at random "
+                          "(actor_p_randomgoal 0.5), which these samplers do not implement; use --preset none")
+    if domain in NAVIGATION:
+        alphas = _DDPG_ALPHA[domain]
+    elif domain in MANIPULATION and kind in ("play", "noisy"):
+        alphas = _DDPG_ALPHA[kind]
+    else:
+        raise ConfigError(f"no {agent} preset for environment {env_name!r}; pass --preset none and --set key=value")
+    out: dict[str, Any] = {}
+    if agent in alphas:
+        out["alpha"] = alphas[agent]
+    elif agent == "gcivl":
+        out["alpha"] = 10.0
+    elif agent == "hiql":
+        out.update(high_alpha=3.0, low_alpha=3.0)
+        out["subgoal_steps"] = 100 if domain == "humanoidmaze" else 10 if domain in MANIPULATION else 25
+    if agent != "gcbc" and (size == "giant" or domain == "humanoidmaze"):
+        out["discount"] = 0.995
+    return out
+
+
 def resolve(agent: str, env_name: str, preset: str) -> dict[str, Any]:
     if preset == "none":
         return {}
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)} or none")
     if agent == "coghp":
+        if preset in ABLATIONS:
+            return dict(_coghp(env_name, "paper"), **ABLATIONS[preset])
         return _coghp(env_name, preset)
+    if agent in BASELINES:
+        if preset in ABLATIONS:
+            raise ConfigError(f"{preset} is a CoGHP ablation; baselines take paper, authors, reference-code or none")
+        return _baseline(agent, env_name)
     raise ConfigError(f"no presets for agent {agent!r}")

@@ -80,6 +80,8 @@ def make_config(spec: TrainSpec):
 
 
 def sampler_for(cfg, dataset: dict[str, np.ndarray]) -> GoalSampler:
+    if hasattr(cfg, "make_sampler"):  # agents with extra goal rules (HIQL's low-level goals)
+        return cfg.make_sampler(dataset)
     return GoalSampler(dataset, GoalSampling(
         discount=cfg.discount, value_p_curgoal=cfg.value_p_curgoal, value_p_trajgoal=cfg.value_p_trajgoal,
         value_p_randomgoal=cfg.value_p_randomgoal, num_subgoals=getattr(cfg, "num_subgoals", 0),

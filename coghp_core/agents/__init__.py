@@ -7,9 +7,18 @@ Every agent class takes (obs_dim, action_dim, config, device, seed) and offers `
 from __future__ import annotations
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.agents.crl import CRLAgent, CRLConfig
+from coghp_core.agents.gcbc import GCBCAgent, GCBCConfig
+from coghp_core.agents.gciql import GCIQLAgent, GCIQLConfig
+from coghp_core.agents.gcivl import GCIVLAgent, GCIVLConfig
+from coghp_core.agents.hiql import HIQLAgent, HIQLConfig
+from coghp_core.agents.qrl import QRLAgent, QRLConfig
 from coghp_core.errors import ConfigError
 
-AGENTS = {"coghp": (CoGHPAgent, CoGHPConfig)}
+AGENTS = {"coghp": (CoGHPAgent, CoGHPConfig),
+          # Baselines (OGBench's algorithms): coghp_core/agents/<name>.py
+          "gcbc": (GCBCAgent, GCBCConfig), "gcivl": (GCIVLAgent, GCIVLConfig), "gciql": (GCIQLAgent, GCIQLConfig),
+          "qrl": (QRLAgent, QRLConfig), "crl": (CRLAgent, CRLConfig), "hiql": (HIQLAgent, HIQLConfig)}
 
 
 def get_agent(name: str) -> tuple[type, type]:
