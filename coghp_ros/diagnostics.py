@@ -71,8 +71,10 @@ def assess(s: Snapshot) -> tuple[Level, str]:
     ERROR covers the whole report period, not just the last message: rejections interleaved with
     good input would otherwise be invisible at 1 Hz.
     """
-    if s.rejected_since_report or s.latest_input_invalid:
-        return Level.ERROR, f"rejected {s.rejected_since_report} message(s) since last report; last: {s.last_rejection}"
+    if s.rejected_since_report:
+        return Level.ERROR, f"{s.last_rejection} ({s.rejected_since_report} message(s) rejected since last report)"
+    if s.latest_input_invalid:
+        return Level.ERROR, f"{s.last_rejection} (newest input rejected; waiting for a valid one)"
     if not s.active:
         return Level.WARN, "inactive (lifecycle): not acting"
     if not s.enabled:
