@@ -90,6 +90,7 @@ class Simulation:
             raise ConfigError(f"max_steps {max_steps} out of range: 1..{registered} ({env_name}'s limit) or 0")
         self.max_episode_steps = max_steps or registered
         self.action_dim = int(self.env.action_space.shape[0])
+        self.obs_dim = int(self.env.observation_space.shape[0])  # manipspace recomputes the space per access
         self._low = self.env.action_space.low.astype(np.float64)
         self._high = self.env.action_space.high.astype(np.float64)
         # Control period: gymnasium MujocoEnv exposes `dt`; manipspace stores its control timestep.
@@ -104,10 +105,6 @@ class Simulation:
         self.task_id: int | None = None
         self.episode_step = 0
         self.done = True
-
-    @property
-    def obs_dim(self) -> int:
-        return int(self.env.observation_space.shape[0])
 
     def reset(self, task_id: int = 1, *, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Start an episode; returns (observation, goal observation)."""

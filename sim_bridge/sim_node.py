@@ -12,7 +12,9 @@ realtime mode: a wall-clock timer steps at the env's control rate with the newes
 zero action once the newest is older than `action_timeout`.
 
 The first episode starts once a policy is connected (an action publisher and an observation
-subscriber). Episode lines and a summary go to stdout; all logic lives in `Simulation`.
+subscriber). Subgoal chains are recorded against the state their action answered, matched by the
+policy's source timestamps (a chain is published right after its action). Episode lines and a
+summary go to stdout; the simulation itself is `Simulation`.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import array
 import sys
 import time
 import warnings
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,8 +168,10 @@ class SimNode(Node):
         self.finished = False
         self._started = False
         self._awaiting_action = False  # lockstep: an observation is out and its action is due
-        self._acted_state: tuple[np.ndarray, int] | None = None  # (state, step) the newest action answered
-        self._episode_obs_sent = False  # whether this episode's first observation is out
+        # Subgoal chains are matched to states by the policy's source timestamps: a chain belongs to the
+        # newest action published before it. (action stamp, state, step) of this episode's actions:
+        self._acted: deque[tuple[int, np.ndarray, int]] = deque(maxlen=256)
+        self._chains: deque[tuple[int, np.ndarray]] = deque()  # (stamp, chain) not yet matched
         self._latest_action: tuple[np.ndarray, float] | None = None  # realtime: (data, wall time)
         self._obs_timer = None
         self._obs_sent_at = 0.0
@@ -177,16 +182,13 @@ class SimNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, "/sim/pose", STREAM_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
-        # The action subscription is created first so that, when an action and its subgoals are both
-        # waiting, the action is taken first and the subgoals are recorded against its state.
         self.action_sub = self.create_subscription(Float32MultiArray, "/coghp/action", self._on_action, STREAM_QOS)
         if self.recorder:  # the policy publishes its chains only while someone listens
             self.create_subscription(Float32MultiArray, "/coghp/subgoals", self._on_subgoals, STREAM_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._wait_timer = self.create_timer(0.05, self._on_wait_for_policy)
-        self._step_timer = None
         if self.mode == "realtime":
-            self._step_timer = self.create_timer(self.sim.dt, self._on_realtime_tick)
+            self.create_timer(self.sim.dt, self._on_realtime_tick)
         else:
             self.create_timer(max(self.action_timeout, 0.1), self._on_lockstep_watch)
         self.get_logger().info(
@@ -211,12 +213,12 @@ class SimNode(Node):
         self._cancel_obs_timer()
         self._awaiting_action = False
         self._latest_action = None
-        self._acted_state = None
-        self._episode_obs_sent = False
+        self._match_chains(final=True)  # the closing episode's chains, drawn before its goal is replaced
+        self._acted.clear()
         task, k = self._task_for(self.episode)
         _, goal = self.sim.reset(task, seed=evaluation_seed(self.seed, task, k))
         if self.recorder:
-            self.recorder.start_episode(self.episode, task, goal)
+            self.recorder.start_episode(self.episode + 1, task, goal)
         if self.publish_goal:
             self.goal_pub.publish(_array_msg(goal, "goal"))
         self._publish_state(success=False)
@@ -231,16 +233,13 @@ class SimNode(Node):
 
     def _send_observation(self) -> None:
         self.obs_pub.publish(_array_msg(self.sim.observation, "state"))
-        self._episode_obs_sent = True
         self._awaiting_action = self.mode == "lockstep"
         self._obs_sent_at = time.monotonic()
 
     def _advance(self, data) -> None:
         """One simulation step with `data` as the action; then publish, or close the episode."""
-        state_before, step_before = self.sim.observation, self.total_steps
         r = self.sim.step(data)
         self.total_steps += 1
-        self._acted_state = (state_before, step_before)
         if r.rejected:
             self._report_rejected(r.rejected)
         self._publish_state(success=r.success)
@@ -250,6 +249,20 @@ class SimNode(Node):
             self._finish_episode(r)
         else:
             self._send_observation()
+
+    def _match_chains(self, final: bool = False) -> None:
+        """Record each chain against the state of the newest action published before it; wait while a
+        later action may still be on its way (`final`: none will come). Chains older than the
+        episode's first action belong to the previous episode and are dropped."""
+        while self._chains:
+            stamp, chain = self._chains[0]
+            if not final and not (self._acted and self._acted[-1][0] > stamp):
+                return
+            earlier = [a for a in self._acted if a[0] <= stamp]
+            if earlier:
+                _, state, step = earlier[-1]
+                self.recorder.log_subgoals(chain, state, step=step)
+            self._chains.popleft()
 
     def _finish_episode(self, r: StepResult) -> None:
         self._awaiting_action = False
@@ -314,9 +327,12 @@ class SimNode(Node):
             self.get_logger().info("policy connected; starting")
             self._start_episode()
 
-    def _on_action(self, msg: Float32MultiArray) -> None:
+    def _on_action(self, msg: Float32MultiArray, info: dict) -> None:
         if self.finished or not self._started:
             return
+        if self.recorder and (self.mode == "realtime" or self._awaiting_action):
+            self._acted.append((info["source_timestamp"], self.sim.observation, self.total_steps))
+            self._match_chains()
         if self.mode == "realtime":
             self._latest_action = (np.asarray(msg.data, dtype=np.float64), time.monotonic())
         elif self._awaiting_action:
@@ -337,8 +353,8 @@ class SimNode(Node):
             self.get_logger().warning(f"lockstep: waiting for an action for step {self.sim.episode_step + 1}",
                                       throttle_duration_sec=5.0)
 
-    def _on_subgoals(self, msg: Float32MultiArray) -> None:
-        if not self._episode_obs_sent:  # it answers the previous episode's last state, which is gone
+    def _on_subgoals(self, msg: Float32MultiArray, info: dict) -> None:
+        if not self._started:
             return
         try:
             chain = subgoals_from_msg(msg)
@@ -349,10 +365,8 @@ class SimNode(Node):
             self.get_logger().warning(f"subgoals rejected: rows of {chain.shape[1]} values, expected "
                                       f"{self.sim.obs_dim} finite", throttle_duration_sec=1.0)
             return
-        # A chain answers the state its action answered (it is published right after the action); one
-        # that overtook the episode's first action answers the current state.
-        state, step = self._acted_state or (self.sim.observation, self.total_steps)
-        self.recorder.log_subgoals(chain, state, step=step)
+        self._chains.append((info["source_timestamp"], chain))
+        self._match_chains()
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._started or self.finished:
@@ -360,7 +374,7 @@ class SimNode(Node):
             response.message = "finished" if self.finished else "not started: waiting for a policy"
             return response
         if self.recorder:
-            self.recorder.log_event(f"episode {self.episode} reset by ~/reset at step {self.sim.episode_step}",
+            self.recorder.log_event(f"episode {self.episode + 1} reset by ~/reset at step {self.sim.episode_step}",
                                     level="INFO")
         self._start_episode()
         response.success = True
@@ -369,6 +383,7 @@ class SimNode(Node):
 
     def close(self) -> None:
         if self.recorder:
+            self._match_chains(final=True)
             self.recorder.close()
             self.recorder = None
 
@@ -389,7 +404,9 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         while not node.finished:
             executor.spin_once(timeout_sec=0.1)
-    except (CoGHPError, ParameterException) as exc:
+        for _ in range(4):  # take what is already queued (the last subgoal chains) before closing
+            executor.spin_once(timeout_sec=0.05)
+    except (CoGHPError, ParameterException, OSError) as exc:  # OSError: e.g. an unwritable rrd_path
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):

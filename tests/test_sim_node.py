@@ -318,9 +318,9 @@ def test_demo_closed_loop_replays_coghp_eval_step_for_step(ros_env, tiny_policy,
     traces = coghp_eval_traces(tiny_policy, seed, steps)
     actions = rrd_by_episode(rrd, "/action", "Scalars:scalars")
     chains = rrd_by_episode(rrd, "/world/subgoals", "Points3D:positions")
-    assert sorted(actions) == [0, 1, 2, 3, 4]
+    assert sorted(actions) == [1, 2, 3, 4, 5]
     recorded_chains = 0
-    for episode, task in enumerate(range(1, 6)):
+    for episode, task in enumerate(range(1, 6), start=1):
         ref = traces[task]
         # The same actions, bit for bit, step for step: policy_node over ROS == coghp eval's loop.
         got = np.array([v for _, v in actions[episode]])
