@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "eval": ("coghp_core.evaluate", "evaluate a run or checkpoint with OGBench's protocol"),
     "plot": ("coghp_core.plots", "draw learning curves and maze rollouts with subgoal chains to PNG"),
     "export": ("coghp_core.export", "export a trained run as a self-contained policy for the ROS node"),
+    "bench": ("coghp_core.bench", "run a benchmark suite (env x agent x preset x seed) and write the paper's tables"),
     "quickstart": ("coghp_core.quickstart", "generate a small dataset, train briefly, evaluate and export"),
 }
 

@@ -1,0 +1,178 @@
+"""`coghp bench`: a tiny suite runs end to end, writes the paper-style table, CSVs and curves, and a
+rerun skips finished cells; interrupted cells resume; the Ray path runs where Ray can start."""
+import csv
+import json
+import subprocess
+
+import pytest
+
+from coghp_core import bench
+from coghp_core.cli import main as cli
+from coghp_core.errors import ConfigError
+
+ENV = "pointmaze-medium-navigate-v0"
+TINY = '{actor_hidden_dims = [16], value_hidden_dims = [16], batch_size = 16}'
+
+
+def suite_text(data, steps=4, extra="") -> str:
+    return f"""
+name = "tiny"
+note = "TEST suite: 4 steps, tiny networks."
+dataset_dir = "{data}"
+envs = ["{ENV}"]
+seeds = [0]
+steps = {steps}
+eval_episodes = 1
+curve_every = 4
+curve_episodes = 1
+threads = 1
+log_every = 2
+ckpt_every = 2
+{extra}
+[[methods]]
+label = "GCBC"
+agent = "gcbc"
+overrides = {{actor_hidden_dims = [16], batch_size = 16}}
+
+[[methods]]
+label = "HIQL"
+agent = "hiql"
+overrides = {{actor_hidden_dims = [16], value_hidden_dims = [16], decoder_hidden_dims = [8], batch_size = 16}}
+
+[[methods]]
+label = "HIQL-noise"
+from = "HIQL"
+eval_subgoal_noise = 0.5
+"""
+
+
+def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, tmp_path, monkeypatch, capsys):
+    suite_path = tmp_path / "tiny.toml"
+    suite_path.write_text(suite_text(tiny_pointmaze))
+    out = tmp_path / "out"
+    assert cli(["bench", "--suite", str(suite_path), "--out", str(out), "--jobs", "2"]) == 0
+    md = (out / "results.md").read_text()
+    lines = md.splitlines()
+    header = next(line for line in lines if line.startswith("| Dataset |"))
+    assert header == "| Dataset | GCBC | HIQL | HIQL-noise |"
+    row = next(line for line in lines if line.startswith(f"| {ENV} |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert len(cells) == 4 and all("±" in c for c in cells[1:])
+    assert "paper's numbers" in md and "| 9 | 79 |" in md  # GCBC, HIQL on medium (8 seeds, 1 M steps)
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [r["method"] for r in rows] == ["GCBC", "HIQL", "HIQL-noise"]
+    assert rows[2]["agent"] == "hiql" and rows[0]["n_seeds"] == "1"
+    per_cell = list(csv.DictReader((out / "cells.csv").open()))
+    assert {r["method"] for r in per_cell} == {"GCBC", "HIQL", "HIQL-noise"}
+    assert all(r["step"] == "4" for r in per_cell)
+    assert (out / f"curves_{ENV}.png").stat().st_size > 0
+    run = out / "runs" / ENV / "HIQL" / "seed0"
+    assert json.loads((run / "config.json").read_text())["config"]["batch_size"] == 16
+    noisy = json.loads((run / "result-HIQL-noise.eval.json").read_text())
+    assert noisy["subgoal_noise"] == 0.5
+
+    # Rerun: every cell is finished, nothing is launched.
+    def no_process(*a, **k):
+        raise AssertionError(f"a finished cell was rerun: {a}")
+
+    monkeypatch.setattr(subprocess, "run", no_process)
+    capsys.readouterr()
+    assert cli(["bench", "--suite", str(suite_path), "--out", str(out)]) == 0
+    assert "3 cells, 3 finished, 0 to run" in capsys.readouterr().out
+    monkeypatch.undo()
+
+    # A cell that lost its result resumes its training run instead of starting over.
+    (run / "result.json").unlink()
+    suite = bench.load_suite(suite_path)
+    hiql = next(c for c in bench.cells(suite) if c.method.label == "HIQL")
+    assert bench.finished(hiql, out) is None
+    assert "--resume" in bench.cell_commands(hiql, out)[0]
+    # A changed training spec (more steps) is not finished and trains afresh.
+    suite_path.write_text(suite_text(tiny_pointmaze, steps=6))
+    gcbc6 = next(c for c in bench.cells(bench.load_suite(suite_path)) if c.method.label == "GCBC")
+    assert bench.finished(gcbc6, out) is None
+    assert "--resume" not in bench.cell_commands(gcbc6, out)[0]
+
+
+def test_table_numbers_are_mean_and_sample_std_over_seeds(tmp_path):
+    (tmp_path / "s.toml").write_text(f"""
+name = "fake"
+envs = ["{ENV}", "pointmaze-large-navigate-v0"]
+seeds = [0, 1, 2]
+steps = 10
+[[methods]]
+label = "CoGHP"
+[[methods]]
+label = "GCIVL"
+agent = "gcivl"
+""")
+    suite = bench.load_suite(tmp_path / "s.toml")
+    out = tmp_path / "out"
+    for c, overall in zip([c for c in bench.cells(suite) if c.env == ENV], [0.5, 0.6, 0.7, 0.2, 0.2, 0.2]):
+        path = c.result_path(out)
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps({"cell_key": c.key(), "overall": overall, "tasks": {}, "step": 10}))
+    md, res, _ = bench.format_tables(suite, out)
+    assert f"| {ENV} | 60 ± 10 | 20 ± 0 |" in md
+    assert "| pointmaze-large-navigate-v0 | – | – |" in md
+    assert "| CoGHP | GCIVL |" in md and f"| {ENV} | 99 | 63 |" in md  # the paper's row
+    rows = list(csv.DictReader(res.splitlines()))
+    assert rows[0]["mean"] == "60.00" and rows[0]["std"] == "10.00" and rows[0]["per_seed"] == "50.0 60.0 70.0"
+    # A result written for another spec does not count as finished.
+    c0 = bench.cells(suite)[0]
+    c0.result_path(out).write_text(json.dumps({"cell_key": "other", "overall": 1.0, "tasks": {}}))
+    assert bench.finished(c0, out) is None
+
+
+def test_suite_errors_are_clear(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "x"\nenvs = []\nseeds = [0]\nsteps = 1\n[[methods]]\nlabel = "N"\nfrom = "missing"\n')
+    with pytest.raises(ConfigError, match="not a training method"):
+        bench.load_suite(p)
+    p.write_text('name = "x"\nenvs = []\nseeds = [0]\nsteps = 1\nstep = 3\nmethods = []\n')
+    with pytest.raises(ConfigError, match="unknown suite keys step"):
+        bench.load_suite(p)
+    p.write_text('name = "x"\nenvs = []\nseeds = [0]\nsteps = 1\n[[methods]]\nlabel = "B"\nagent = "gcbc"\n'
+                 '[[methods]]\nlabel = "B-noise"\nfrom = "B"\neval_subgoal_noise = 0.1\n')
+    with pytest.raises(ConfigError, match="hierarchical"):
+        bench.load_suite(p)
+    with pytest.raises(ConfigError, match="no suite file"):
+        bench.load_suite(tmp_path / "missing.toml")
+
+
+def test_shipped_suites_parse():
+    from pathlib import Path
+
+    suites = sorted((Path(__file__).resolve().parents[1] / "benchmarks" / "suites").glob("*.toml"))
+    assert len(suites) >= 2
+    for path in suites:
+        s = bench.load_suite(path)
+        assert s.envs and s.methods and s.seeds
+    full = bench.load_suite(next(p for p in suites if "full" in p.name))
+    assert full.steps == 1_000_000 and len(full.seeds) == 8 and full.eval_episodes == 50
+
+
+def _ray_or_skip():
+    try:
+        import ray
+    except ImportError:
+        pytest.skip("Ray is not installed (optional: pip install -r requirements-ray.txt)")
+    try:
+        ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)
+    except Exception as exc:  # noqa: BLE001 - any failure to start means Ray cannot run here
+        pytest.skip(f"a local Ray instance cannot start here: {exc}")
+    return ray
+
+
+def test_ray_path_runs_cells_on_a_local_instance(tiny_pointmaze, tmp_path):
+    ray = _ray_or_skip()
+    try:
+        suite_path = tmp_path / "tiny.toml"
+        suite_path.write_text(suite_text(tiny_pointmaze).split("[[methods]]\nlabel = \"HIQL\"")[0])
+        out = tmp_path / "out"
+        suite = bench.load_suite(suite_path)
+        done, errors = bench.run_grid(suite, out, ray_address="local")
+        assert not errors and len(done) == 1
+        assert bench.finished(done[0], out)["step"] == 4
+    finally:
+        ray.shutdown()
