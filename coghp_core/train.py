@@ -189,6 +189,7 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             elapsed += time.perf_counter() - t0
             bar.update(1)
             if agent.step % spec.log_every == 0 or agent.step == spec.steps:
+                info = {k: float(v) for k, v in info.items()}
                 now = time.perf_counter()
                 rate = (agent.step - steps_last) / max(now - t_last, 1e-9)
                 t_last, steps_last = now, agent.step

@@ -277,7 +277,7 @@ def test_polyak_update_moves_target_by_tau():
 def test_bf16_update_runs_and_keeps_fp32_weights():
     agent = CoGHPAgent(OBS, ACT, small_cfg(precision="bf16"), seed=0)
     info = agent.update(batch(2))
-    assert all(np.isfinite(v) for v in info.values())
+    assert all(torch.isfinite(v) for v in info.values())
     assert all(p.dtype == torch.float32 for p in agent.policy.parameters())
 
 
@@ -286,7 +286,7 @@ def test_bf16_update_runs_and_keeps_fp32_weights():
 def test_every_variant_updates_and_acts(h, backbone, teacher):
     agent = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=h, backbone=backbone, teacher_forcing=teacher), seed=0)
     info = agent.update(batch(h))
-    assert np.isfinite(info["action/loss"])
+    assert torch.isfinite(info["action/loss"])
     out = agent.act(torch.randn(3, OBS), torch.randn(3, OBS), temperature=0.0)
     assert out["latents"].shape == (3, h, 8) and out["subgoals"].shape == (3, h, OBS)
     assert out["actions"].abs().max() <= 1.0

@@ -109,7 +109,7 @@ def test_goal_pose_in_another_frame_is_refused():
 
 @pytest.mark.parametrize("x", [float("nan"), float("inf"), 1e9])
 def test_goal_pose_with_bad_position_is_refused(x):
-    with pytest.raises(InvalidMessage, match="not a finite position"):
+    with pytest.raises(InvalidMessage, match=r"is not finite or beyond \|x\| <= 1e\+06: expected a finite x, y"):
         goal_from_pose(_pose(x, 0.0), _NavigationGoals(), "map", 4)
 
 

@@ -192,11 +192,12 @@ class CoGHPAgent:
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         self.policy = ChainOfGoalsPolicy(obs_dim, action_dim, cfg).to(self.device)
         self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim).to(self.device)
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr)
+        # Fused Adam: one kernel per step instead of a dozen elementwise ops per parameter.
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr, fused=True)
         actor_params = list(self.policy.parameters()) + list(self.decoder.parameters())
         if cfg.actor_grad_to_phi:
             actor_params += list(self.value.goal_rep.parameters())
-        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr)
+        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr, fused=True)
         self.step = 0
 
     # ---- helpers -------------------------------------------------------------------------
@@ -209,7 +210,7 @@ class CoGHPAgent:
         return {k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in batch.items()}
 
     # ---- losses --------------------------------------------------------------------------
-    def value_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+    def value_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """IVL expectile loss; the expectile weight uses the target network's advantage."""
         n = b["observations"].shape[0]
         g = self.cfg.discount
@@ -224,7 +225,7 @@ class CoGHPAgent:
         with self.autocast():
             v = self.value(b["observations"], b["value_goals"]).float()
         loss = expectile_loss(adv, q_heads - v, self.cfg.expectile).mean(dim=1).sum()
-        return loss, {"value/loss": loss.item(), "value/v_mean": v.mean().item(), "value/v_min": v.min().item()}
+        return loss, {"value/loss": loss.detach(), "value/v_mean": v.detach().mean(), "value/v_min": v.detach().min()}
 
     @torch.no_grad()
     def advantages(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -246,7 +247,7 @@ class CoGHPAgent:
         i = torch.arange(self.cfg.num_subgoals, 0, -1, dtype=torch.float32, device=self.device)
         return self.cfg.subgoal_discount ** (i - 1)
 
-    def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+    def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg = self.cfg
         adv_h, adv_l = self.advantages(b)
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
@@ -265,25 +266,26 @@ class CoGHPAgent:
             decoded = self.decoder(latents.detach())
         sub_means = from_generation_order(sub_gen.float(), cfg.generation_order)  # far->near
         target_lat = latents.detach().float()
-        info: dict[str, float] = {}
+        info: dict[str, torch.Tensor] = {}
         sub_loss = obs.new_zeros(())
         if h:
             w_h = torch.exp(cfg.subgoal_alpha * adv_h).clamp(max=cfg.adv_clip)
             logp_h = gaussian_log_prob(sub_means, target_lat)  # (B, H)
             per_step = -(w_h * logp_h).mean(dim=0)  # (H,) far->near
             sub_loss = cfg.subgoal_weight * (self.subgoal_weights() * per_step).sum()
-            info.update({"subgoal/loss": sub_loss.item(), "subgoal/adv": adv_h.mean().item(),
-                         "subgoal/mse": (sub_means - target_lat).square().sum(-1).mean().item()})
+            info.update({"subgoal/loss": sub_loss.detach(), "subgoal/adv": adv_h.mean(),
+                         "subgoal/mse": (sub_means.detach() - target_lat).square().sum(-1).mean()})
         w_l = torch.exp(cfg.action_alpha * adv_l).clamp(max=cfg.adv_clip)
         act_loss = -cfg.action_weight * (w_l * gaussian_log_prob(act_mean.float(), b["actions"])).mean()
         dec_loss = (decoded.float() - targets).square().sum(-1).mean() if h else obs.new_zeros(())
-        info.update({"action/loss": act_loss.item(), "action/adv": adv_l.mean().item(),
-                     "action/mse": (act_mean.float() - b["actions"]).square().sum(-1).mean().item(),
-                     "decoder/mse": dec_loss.item()})
+        info.update({"action/loss": act_loss.detach(), "action/adv": adv_l.mean(),
+                     "action/mse": (act_mean.detach().float() - b["actions"]).square().sum(-1).mean(),
+                     "decoder/mse": dec_loss.detach()})
         return sub_loss + act_loss + dec_loss, info
 
     # ---- update --------------------------------------------------------------------------
-    def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, float]:
+    def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One value step then one policy step. Metrics stay 0-d tensors (no device sync per step)."""
         b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)
         v_loss, info = self.value_loss(b)
         self.value_opt.zero_grad(set_to_none=True)
