@@ -1,0 +1,161 @@
+"""Training and inference throughput of CoGHP, measured as ratios to a reference unit.
+
+Reference unit: one fp32 eager forward+backward of a 3x512 GELU LayerNorm MLP at batch 256.
+Measured in one process: that unit, the CoGHP update (pointmaze preset H=1 f=32, and the
+antmaze-giant preset H=2 f=128) in fp32 eager, bf16 autocast and (optionally) torch.compile;
+updates/s, cost in reference units and peak memory; evaluation episodes/s batched vs one at a
+time; runtime (exported policy) inference latency p50/p99 on one thread.
+
+    .venv/bin/python benchmarks/train_throughput.py --threads 2 --out benchmarks/results/train_throughput.md
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.data.sampling import GoalSampler, GoalSampling
+from coghp_core.nets.mlp import MLP
+
+
+def timed(fn, iters: int, warmup: int = 3) -> float:
+    """Median seconds per call over `iters` calls (after `warmup`)."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(iters):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def reference_unit(iters: int) -> float:
+    mlp = MLP(512, (512, 512, 512), 1)
+    x = torch.randn(256, 512)
+
+    def step():
+        mlp.zero_grad(set_to_none=True)
+        mlp(x).sum().backward()
+
+    return timed(step, iters)
+
+
+def synthetic_dataset(obs_dim: int, action_dim: int, n: int = 200_000) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((n, obs_dim)).astype(np.float32)
+    term = np.zeros(n, np.float32)
+    term[999::1000] = 1
+    return {"observations": obs, "next_observations": np.roll(obs, -1, 0),
+            "actions": rng.uniform(-1, 1, (n, action_dim)).astype(np.float32), "terminals": term}
+
+
+def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, compile_: bool, iters: int,
+                 device: str) -> tuple[float, float]:
+    cfg = CoGHPConfig(**preset, precision=precision)
+    ds = synthetic_dataset(obs_dim, action_dim)
+    sampler = GoalSampler(ds, GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
+    agent = CoGHPAgent(obs_dim, action_dim, cfg, device=device)
+    if compile_:
+        agent.value_loss = torch.compile(agent.value_loss)
+        agent.actor_loss = torch.compile(agent.actor_loss)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    agent.update(sampler.sample(cfg.batch_size, rng))
+    first = time.perf_counter() - t0
+    return timed(lambda: agent.update(sampler.sample(cfg.batch_size, rng)), iters), first
+
+
+def eval_speed(episodes: int) -> tuple[float, float]:
+    from coghp_core.evaluate import agent_act_fn, make_env, run_task
+
+    agent = CoGHPAgent(2, 2, CoGHPConfig())
+    envs = [make_env("pointmaze-medium-navigate-v0") for _ in range(episodes)]
+    act = agent_act_fn(agent)
+    out = []
+    for batched in (True, False):
+        t = time.perf_counter()
+        res = run_task(envs, act, task_id=1, seed=0, batched=batched)
+        out.append(res["env_steps"] / 1000 / (time.perf_counter() - t))  # 1000-step episodes per second
+    return out[0], out[1]
+
+
+def runtime_latency(samples: int) -> tuple[float, float]:
+    from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME, acting_state
+    from coghp_core.checkpoint import write_json
+    from coghp_core.runtime import Policy
+    from safetensors.torch import save_file
+
+    agent = CoGHPAgent(2, 2, CoGHPConfig())
+    with tempfile.TemporaryDirectory() as d:
+        save_file(acting_state(agent), str(Path(d) / WEIGHTS_NAME))
+        write_json(Path(d) / META_NAME, {
+            "format_version": POLICY_FORMAT_VERSION, "env_name": "pointmaze-medium-navigate-v0", "obs_dim": 2,
+            "goal_dim": 2, "action_dim": 2, "num_subgoals": 1, "subgoal_steps": 25, "feature_dim": 32,
+            "action_low": [-1, -1], "action_high": [1, 1], "goal_template": [0.0, 0.0], "xy_indices": [0, 1],
+            "config": agent.cfg.to_dict()})
+        policy = Policy.load(d, num_threads=1)
+    obs, goal = np.zeros(2, np.float32), np.ones(2, np.float32)
+    for _ in range(200):
+        policy.act(obs, goal)
+    lat = []
+    for _ in range(samples):
+        t = time.perf_counter()
+        policy.act(obs, goal)
+        lat.append(time.perf_counter() - t)
+    return float(np.percentile(lat, 50) * 1e3), float(np.percentile(lat, 99) * 1e3)
+
+
+POINTMAZE = dict(feature_dim=32, num_subgoals=1, subgoal_steps=25, subgoal_weight=0.04)
+ANTMAZE_GIANT = dict(feature_dim=128, num_subgoals=2, subgoal_steps=50, subgoal_weight=0.02, discount=0.995)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--iters", type=int, default=20)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--compile", action="store_true", help="also time torch.compile (minutes of compilation)")
+    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--out", help="write the markdown table here")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    ref = reference_unit(args.iters)
+    rows = []
+    for name, preset, obs_dim, act_dim in (("pointmaze (H=1, f=32)", POINTMAZE, 2, 2),
+                                          ("antmaze-giant (H=2, f=128)", ANTMAZE_GIANT, 29, 8)):
+        modes = [("fp32", False), ("bf16", False)] + ([("bf16", True)] if args.compile else [])
+        for precision, comp in modes:
+            sec, first = coghp_update(preset, obs_dim, act_dim, precision, comp, args.iters, args.device)
+            label = precision + (" + compile" if comp else " eager")
+            rows.append((name, label, 1 / sec, sec / ref, first))
+            print(f"{name:28s} {label:16s} {1 / sec:7.1f} updates/s  {sec / ref:5.1f} ref units  (first call {first:.1f} s)",
+                  flush=True)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    batched, single = eval_speed(args.eval_episodes)
+    p50, p99 = runtime_latency(2000)
+    lines = [f"Machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
+             f"torch {torch.__version__}, device {args.device}",
+             f"Reference unit (fp32 3x512 MLP fwd+bwd, batch 256): {ref * 1e3:.2f} ms", "",
+             "| update | mode | updates/s | cost (ref units) | first call (s) |", "| --- | --- | --- | --- | --- |"]
+    lines += [f"| {n} | {m} | {u:.1f} | {c:.1f} | {f:.1f} |" for n, m, u, c, f in rows]
+    lines += ["", f"Peak resident memory of the process: {peak_mb:.0f} MB", "",
+              f"Evaluation, {args.eval_episodes} pointmaze episodes of task 1: batched {batched:.2f} episodes/s, "
+              f"one at a time {single:.2f} episodes/s ({batched / single:.1f}x)",
+              f"Runtime inference (exported pointmaze policy, 1 thread): p50 {p50:.3f} ms, p99 {p99:.3f} ms"]
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
