@@ -170,7 +170,8 @@ class Cell:
 
 
 def cells(suite: Suite) -> list[Cell]:
-    return [Cell(env, m, seed, suite) for env in suite.envs for m in suite.methods for seed in suite.seeds]
+    """Seed-major order, so a grid cut short still has every method on the first seeds."""
+    return [Cell(env, m, seed, suite) for env in suite.envs for seed in suite.seeds for m in suite.methods]
 
 
 def finished(cell: Cell, out: Path) -> dict[str, Any] | None:

@@ -108,7 +108,9 @@ agent = "gcivl"
 """)
     suite = bench.load_suite(tmp_path / "s.toml")
     out = tmp_path / "out"
-    for c, overall in zip([c for c in bench.cells(suite) if c.env == ENV], [0.5, 0.6, 0.7, 0.2, 0.2, 0.2]):
+    scores = {("CoGHP", 0): 0.5, ("CoGHP", 1): 0.6, ("CoGHP", 2): 0.7, ("GCIVL", 0): 0.2, ("GCIVL", 1): 0.2, ("GCIVL", 2): 0.2}
+    for c in [c for c in bench.cells(suite) if c.env == ENV]:
+        overall = scores[(c.method.label, c.seed)]
         path = c.result_path(out)
         path.parent.mkdir(parents=True)
         path.write_text(json.dumps({"cell_key": c.key(), "overall": overall, "tasks": {}, "step": 10}))
