@@ -40,6 +40,7 @@ class Controller:
         self.observation_time: float | None = None
         self.last_output: PolicyOutput | None = None
         self.stats = InferenceStats()
+        self.observations = 0
         self.actions = 0
         self.rejected_total = 0
         self._rng = np.random.default_rng()
@@ -54,6 +55,7 @@ class Controller:
         """Store a checked observation; in event mode return the action for it (or None)."""
         obs = self._checked("observation", lambda: vector_from_data(data, self.meta.obs_dim, "observation"))
         self.observation, self.observation_time = obs, now
+        self.observations += 1
         return self._act(obs) if self.event_mode else None
 
     def set_goal(self, data: Sequence[float]) -> None:
@@ -99,6 +101,7 @@ class Controller:
             ("control mode", "event" if self.event_mode else "timer"),
             ("enabled", str(self.enabled).lower()),
             ("goal set", str(self.goal is not None).lower()),
+            ("observations received", str(self.observations)),
             ("actions published", str(self.actions)),
             ("messages rejected", str(self.rejected_total)),
             ("messages rejected since last report", str(snap.rejected_since_report)),

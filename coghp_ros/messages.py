@@ -67,7 +67,8 @@ def goal_from_pose(msg: PoseStamped, policy: GoalFromXY, frame_id: str, goal_dim
         raise InvalidMessage(f"goal_pose is in frame '{frame}', expected '{frame_id}' (or empty)")
     x, y = float(msg.pose.position.x), float(msg.pose.position.y)
     if not (np.isfinite(x) and np.isfinite(y)) or max(abs(x), abs(y)) > MAX_ABS_VALUE:
-        raise InvalidMessage(f"goal_pose position ({x}, {y}) is not a finite position of sane size")
+        raise InvalidMessage(f"goal_pose position ({x}, {y}) is not finite or beyond |x| <= {MAX_ABS_VALUE:.0e}: "
+                             "expected a finite x, y")
     try:
         goal = policy.goal_from_xy(x, y)
     except ValueError as exc:

@@ -1,0 +1,405 @@
+"""policy_node end to end: the installed executable as its own process, real DDS on loopback.
+
+Each test starts `policy_node` with the `ros_env` environment (loopback discovery, a private
+domain id) and talks to it from an in-process rclpy client. Nothing here depends on timing: waits
+have generous upper bounds, and "no action" is shown by ordering (reliable topics keep order, so
+an action for an earlier observation would arrive before the one for a later observation).
+"""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from coghp_core.export import export
+from coghp_core.runtime import Policy
+from coghp_core.train import TrainSpec, train
+from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS
+from coghp_ros.messages import subgoals_from_msg
+from coghp_ros.policy_node import GOAL_QOS, STREAM_QOS
+
+NODE = Path(sys.executable).with_name("policy_node")
+ENV = "pointmaze-medium-navigate-v0"
+SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32, "num_subgoals": 2}
+STATUS_NAME = "policy_node: policy"
+WAIT = 30.0  # upper bound for anything to happen; reached only when something is broken
+GOAL = np.array([20.0, 20.0], np.float32)
+
+
+@pytest.fixture(scope="module")
+def policy_dir(tiny_pointmaze, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("policy")
+    run = train(TrainSpec(env_name=ENV, steps=3, dataset_dir=str(tiny_pointmaze), out=str(out / "run"),
+                          overrides=SMALL, log_every=10, ckpt_every=10, threads=1), show_progress=False)
+    return export(run, out / "policy")
+
+
+@pytest.fixture(scope="module")
+def reference(policy_dir) -> Policy:
+    return Policy.load(policy_dir, num_threads=1)
+
+
+@contextmanager
+def policy_node(env: dict[str, str], *params: str) -> Iterator[subprocess.Popen]:
+    args = [a for p in params for a in ("-p", p)]
+    proc = subprocess.Popen([str(NODE), "--ros-args", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+class Client:
+    """Publishes the node's inputs, records its outputs, calls its services."""
+
+    def __init__(self) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = Node("policy_node_test_client", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        n = self.node
+        self.obs_pub = n.create_publisher(Float32MultiArray, "/coghp/observation", STREAM_QOS)
+        self.goal_pub = n.create_publisher(Float32MultiArray, "/coghp/goal", GOAL_QOS)
+        self.pose_pub = n.create_publisher(PoseStamped, "/coghp/goal_pose", GOAL_QOS)
+        self.actions: list[np.ndarray] = []
+        self.subgoals: list[Float32MultiArray] = []
+        self.markers: list[MarkerArray] = []
+        self.status: list[DiagnosticStatus] = []
+        self.subs = [
+            n.create_subscription(Float32MultiArray, "/coghp/action",
+                                  lambda m: self.actions.append(np.asarray(m.data, np.float32)), STREAM_QOS),
+            n.create_subscription(Float32MultiArray, "/coghp/subgoals", self.subgoals.append, STREAM_QOS),
+            n.create_subscription(MarkerArray, "/coghp/subgoal_markers", self.markers.append, 10),
+            n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10),
+        ]
+        self.reset_cli = n.create_client(Trigger, "/policy_node/reset")
+        self.enable_cli = n.create_client(SetBool, "/policy_node/set_enabled")
+        self.lifecycle_cli = n.create_client(ChangeState, "/policy_node/change_state")
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.status += [s for s in msg.status if s.name == STATUS_NAME]  # other nodes share the topic
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def spin_until(self, cond: Callable[[], bool], what: str, timeout: float = WAIT) -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < end, f"gave up waiting for {what}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def connected(self) -> None:
+        """Both directions of every topic matched and the services up."""
+        self.spin_until(lambda: all(p.get_subscription_count() for p in (self.obs_pub, self.goal_pub, self.pose_pub))
+                        and all(s.get_publisher_count() for s in self.subs), "discovery")
+        for cli in (self.reset_cli, self.enable_cli):
+            assert cli.wait_for_service(timeout_sec=WAIT)
+
+    def prime(self, goal: np.ndarray, sentinel: np.ndarray, reference: Policy) -> None:
+        """Until the node acts and this client receives every output, then forget what came so far.
+
+        The node publishes subgoals and markers only to subscribers it has matched, and discovery
+        can finish on one side before the other, so publish until everything arrives. Then one
+        sentinel observation: once its outputs are in, nothing from the priming loop is in flight.
+        """
+        self.connected()
+
+        def got_all() -> bool:
+            self.goal_pub.publish(vec_msg(goal))
+            self.obs_pub.publish(vec_msg(sentinel + 1.0))
+            self.executor.spin_once(timeout_sec=0.05)
+            return bool(self.actions and self.subgoals and self.markers)
+
+        self.spin_until(got_all, "the first action, subgoals and markers")
+        want = reference.act(sentinel, goal)
+        self.obs_pub.publish(vec_msg(sentinel))
+        self.spin_until(lambda: np.array_equal(self.actions[-1], want.action)
+                        and np.array_equal(subgoals_from_msg(self.subgoals[-1]), want.subgoals)
+                        and _xy(self.markers[-1].markers[-1].points[0]) == tuple(sentinel.astype(float)),
+                        "the sentinel's action, subgoals and markers")
+        self.actions.clear(), self.subgoals.clear(), self.markers.clear()
+
+    def processed(self, count: int) -> DiagnosticStatus:
+        """Wait for a status saying the node has taken `count` valid observations so far."""
+        return self.wait_status(lambda s: _values(s)["observations received"] == str(count),
+                                f"{count} observations received")
+
+    def ping_obs(self, obs: np.ndarray) -> np.ndarray:
+        """Publish one observation and return the action for it (the next one to arrive)."""
+        before = len(self.actions)
+        self.obs_pub.publish(vec_msg(obs))
+        self.spin_until(lambda: len(self.actions) > before, "an action")
+        return self.actions[-1]
+
+    def call(self, cli, request):
+        future = cli.call_async(request)
+        self.spin_until(future.done, f"a response from {cli.srv_name}")
+        return future.result()
+
+    def wait_status(self, cond: Callable[[DiagnosticStatus], bool], what: str) -> DiagnosticStatus:
+        start = len(self.status)
+        self.spin_until(lambda: any(cond(s) for s in self.status[start:]), what)
+        return next(s for s in self.status[start:] if cond(s))
+
+
+@pytest.fixture
+def client(ros_env) -> Iterator[Client]:
+    c = Client()
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+def vec_msg(values) -> Float32MultiArray:
+    return Float32MultiArray(data=[float(v) for v in values])
+
+
+def pose_msg(x: float, y: float, frame: str = "map") -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y = x, y
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def observations(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(0.0, 24.0, (n, 2)).astype(np.float32)
+
+
+def _xy(p) -> tuple[float, float]:
+    return (p.x, p.y)
+
+
+def _values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, policy_dir, reference):
+    with policy_node(ros_env, f"policy_path:={policy_dir}", "frame_id:=world"):
+        client.prime(GOAL, observations(1, seed=99)[0], reference)
+        for obs in observations(20):
+            before_sub, before_mark = len(client.subgoals), len(client.markers)
+            action = client.ping_obs(obs)
+            client.spin_until(lambda: len(client.subgoals) > before_sub and len(client.markers) > before_mark,
+                              "subgoals and markers")
+            want = reference.act(obs, GOAL)
+            np.testing.assert_array_equal(action, want.action)  # no numerical drift through the node
+
+            sub_msg = client.subgoals[-1]
+            assert [d.size for d in sub_msg.layout.dim] == [2, 2]
+            assert "far to near" in sub_msg.layout.dim[0].label and sub_msg.layout.dim[1].label == "state"
+            subgoals = subgoals_from_msg(sub_msg)
+            np.testing.assert_array_equal(subgoals, want.subgoals)
+
+            markers = client.markers[-1].markers
+            spheres = sorted((m for m in markers if m.ns == SUBGOAL_NS), key=lambda m: m.id)
+            (line,) = [m for m in markers if m.ns == CHAIN_NS]
+            near, far = subgoals[1], subgoals[0]
+            assert [_xy(m.pose.position) for m in spheres] == [tuple(near.astype(float)), tuple(far.astype(float))]
+            assert [(m.color.r, m.color.g, m.color.b) for m in spheres] == [(0, 0, 1), (1, 0, 0)]  # near blue, far red
+            assert line.type == Marker.LINE_STRIP
+            assert [_xy(p) for p in line.points] == [tuple(v.astype(float)) for v in (obs, near, far, GOAL)]
+            assert all(m.header.frame_id == "world" for m in markers)
+        status = client.wait_status(lambda s: s.level == DiagnosticStatus.OK, "an OK status")
+        values = _values(status)
+        assert status.message == "acting"
+        assert values["expected observation length"] == "2" and values["env"] == ENV
+        assert float(values["inference p99 ms"]) >= float(values["inference p50 ms"]) > 0
+
+
+def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, policy_dir, reference):
+    with policy_node(ros_env, f"policy_path:={policy_dir}"):
+        client.connected()
+        waiting = client.wait_status(lambda s: s.level == DiagnosticStatus.WARN, "a WARN status")
+        assert waiting.message == "waiting for goal"
+        obs = observations(1)[0]
+        x, y = 4.5, 17.25
+        # Like RViz's "2D Goal Pose": a pose in the fixed frame; publish until the node has it.
+        client.spin_until(lambda: (client.pose_pub.publish(pose_msg(x, y)), client.obs_pub.publish(vec_msg(obs)),
+                                   client.executor.spin_once(timeout_sec=0.05), bool(client.actions))[-1],
+                          "an action after goal_pose")
+        np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, reference.goal_from_xy(x, y)).action)
+        # A pose in another frame is refused; the previous goal stays in force.
+        client.pose_pub.publish(pose_msg(1.0, 1.0, frame="odom"))
+        error = client.wait_status(lambda s: s.level == DiagnosticStatus.ERROR, "an ERROR status")
+        assert "goal_pose is in frame 'odom', expected 'map'" in error.message
+        np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, reference.goal_from_xy(x, y)).action)
+
+
+def test_set_enabled_and_reset(ros_env, client, policy_dir, reference):
+    obs_a, obs_b, obs_c = observations(3, seed=1)
+    with policy_node(ros_env, f"policy_path:={policy_dir}"):
+        client.prime(GOAL, obs_a, reference)
+        before = _values(client.wait_status(lambda s: True, "a status"))
+        seen, acted = int(before["observations received"]), before["actions published"]
+        off = client.call(client.enable_cli, SetBool.Request(data=False))
+        assert (off.success, off.message) == (True, "actions disabled")
+        client.obs_pub.publish(vec_msg(obs_a))
+        status = client.processed(seen + 1)
+        assert "disabled" in status.message and _values(status)["actions published"] == acted
+        on = client.call(client.enable_cli, SetBool.Request(data=True))
+        assert (on.success, on.message) == (True, "actions enabled")
+        np.testing.assert_array_equal(client.ping_obs(obs_b), reference.act(obs_b, GOAL).action)
+        assert len(client.actions) == 1  # obs_a, sent while disabled, got none
+
+        markers_before = len(client.markers)
+        done = client.call(client.reset_cli, Trigger.Request())
+        assert done.success and "cleared" in done.message
+        client.spin_until(lambda: len(client.markers) > markers_before, "the DELETEALL marker")
+        assert [m.action for m in client.markers[-1].markers] == [Marker.DELETEALL]
+        client.obs_pub.publish(vec_msg(obs_a))
+        status = client.processed(seen + 3)
+        assert status.message == "waiting for goal"  # the goal is forgotten: no action for obs_a
+        goal = np.array([3.0, 21.0], np.float32)
+        client.spin_until(lambda: (client.goal_pub.publish(vec_msg(goal)), client.obs_pub.publish(vec_msg(obs_c)),
+                                   client.executor.spin_once(timeout_sec=0.05), len(client.actions) > 1)[-1],
+                          "an action for the new goal")
+        assert all(np.array_equal(a, reference.act(obs_c, goal).action) for a in client.actions[1:])
+
+
+def test_hostile_input_never_yields_a_bad_action(ros_env, client, policy_dir, reference):
+    rng = np.random.default_rng(7)
+    bad_observations = [
+        [], [1.0], [1.0, 2.0, 3.0], [0.0] * 100, [float("nan"), 1.0], [1.0, float("inf")],
+        [float("-inf"), 0.0], [1e30, 0.0], [0.0, -3e38], [float("nan")] * 2,
+    ]
+    bad_goals = [[], [1.0, 2.0, 3.0], [float("nan"), 0.0], [0.0, float("inf")], [1e20, 1e20]]
+    bad_poses = [pose_msg(float("nan"), 0.0), pose_msg(0.0, float("inf")), pose_msg(1.0, 2.0, frame="odom")]
+    good = observations(250, seed=3)
+    with policy_node(ros_env, f"policy_path:={policy_dir}") as proc:
+        client.prime(GOAL, good[0], reference)
+        baseline = _values(client.wait_status(lambda st: True, "a status before the attack"))
+        first_status = len(client.status)
+        sent_bad = 0
+        for i, obs in enumerate(good):
+            # Ten malformed messages before each good observation; at most eleven in flight, well
+            # inside the reliable queue depth, so none is lost to the QoS and every one is judged.
+            for j in rng.integers(0, len(bad_observations), 10):
+                client.obs_pub.publish(vec_msg(bad_observations[j]))
+            sent_bad += 10
+            if i % 10 == 0:
+                client.goal_pub.publish(vec_msg(bad_goals[i // 10 % len(bad_goals)]))
+                client.pose_pub.publish(bad_poses[i // 10 % len(bad_poses)])
+            if i % 50 == 0:
+                client.obs_pub.publish(vec_msg([1.0] * 200_000))  # huge
+                sent_bad += 1
+            client.ping_obs(obs)
+        assert proc.poll() is None, "policy_node died"
+        actions = np.array(client.actions)
+        assert len(actions) == len(good)  # every good observation answered, nothing else
+        assert np.isfinite(actions).all() and (np.abs(actions) <= 1.0).all()
+        want = np.array([reference.act(o, GOAL).action for o in good])
+        np.testing.assert_array_equal(actions, want)
+
+        # The report covering the attack is an ERROR naming a problem and the expected length.
+        client.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR for st in client.status[first_status:]),
+                          "an ERROR on /diagnostics for the attack")
+        errors = [st for st in client.status[first_status:] if st.level == DiagnosticStatus.ERROR]
+        assert all("expected" in st.message for st in errors)
+        # Recovery: the refused goals leave the status ERROR until the next good goal; after that and
+        # one report period with only good input, it is OK again.
+        client.goal_pub.publish(vec_msg(GOAL))
+        ok = client.wait_status(lambda st: st.level == DiagnosticStatus.OK, "OK after the attack")
+        values = _values(ok)
+        rejected = int(values["messages rejected"]) - int(baseline["messages rejected"])
+        assert sent_bad <= rejected <= sent_bad + 2 * 25  # refused goals can be superseded (depth 1) unseen
+        for key in ("observations received", "actions published"):
+            assert int(values[key]) - int(baseline[key]) == len(good)
+
+
+def test_timer_mode_repeats_the_newest_observation(ros_env, client, policy_dir, reference):
+    obs = observations(1, seed=5)[0]
+    with policy_node(ros_env, f"policy_path:={policy_dir}", "control_mode:=timer", "rate_hz:=50.0",
+                     "observation_timeout:=0.0"):
+        client.connected()
+        client.goal_pub.publish(vec_msg(GOAL))
+        client.spin_until(lambda: (client.goal_pub.publish(vec_msg(GOAL)), client.obs_pub.publish(vec_msg(obs)),
+                                   client.executor.spin_once(timeout_sec=0.05), len(client.actions) >= 1)[-1],
+                          "timer actions")
+        client.spin_until(lambda: len(client.actions) >= 5, "five timer actions for one observation")
+        want = reference.act(obs, GOAL).action
+        assert all(np.array_equal(a, want) for a in client.actions)
+
+
+def test_lifecycle_without_autostart(ros_env, client, policy_dir, reference):
+    obs = observations(1, seed=6)[0]
+    with policy_node(ros_env, f"policy_path:={policy_dir}", "autostart:=false"):
+        assert client.lifecycle_cli.wait_for_service(timeout_sec=WAIT)
+        status = client.wait_status(lambda s: True, "a status while unconfigured")
+        assert (status.level, status.message) == (DiagnosticStatus.WARN, "unconfigured: no policy loaded")
+        for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            result = client.call(client.lifecycle_cli, ChangeState.Request(transition=Transition(id=transition)))
+            assert result.success
+        client.prime(GOAL, obs, reference)
+        np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, GOAL).action)
+
+
+def _start_failure(env: dict[str, str], *params: str) -> tuple[int, list[str]]:
+    args = [a for p in params for a in ("-p", p)]
+    done = subprocess.run([str(NODE), "--ros-args", *args], env=env, capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in (done.stdout + done.stderr).splitlines() if ln.strip()]
+    return done.returncode, lines
+
+
+def _missing(tmp: Path) -> Path:
+    return tmp / "missing"
+
+
+def _corrupt_json(tmp: Path) -> Path:
+    (tmp / "policy.json").write_text("{not json")
+    (tmp / "weights.safetensors").write_bytes(b"junk")
+    return tmp
+
+
+@pytest.mark.parametrize("make, expected", [
+    (_missing, "is not an exported policy"),
+    (_corrupt_json, "is not valid JSON"),
+    (lambda tmp: None, "policy_path is required"),
+])
+def test_bad_policy_path_exits_with_one_clear_line(ros_env, tmp_path, make, expected):
+    path = make(tmp_path)
+    params = [f"policy_path:={path}"] if path is not None else []
+    code, lines = _start_failure(ros_env, *params)
+    assert code != 0
+    assert len(lines) == 1, lines
+    assert expected in lines[0] and "[ERROR]" in lines[0]
+    assert "Traceback" not in lines[0]
+
+
+def test_truncated_weights_exit_with_one_clear_line(ros_env, tmp_path, policy_dir):
+    broken = tmp_path / "policy"
+    broken.mkdir()
+    (broken / "policy.json").write_text((policy_dir / "policy.json").read_text())
+    (broken / "weights.safetensors").write_bytes((policy_dir / "weights.safetensors").read_bytes()[:1000])
+    code, lines = _start_failure(ros_env, f"policy_path:={broken}")
+    assert code != 0 and len(lines) == 1, lines
+    assert "corrupt or truncated" in lines[0]
