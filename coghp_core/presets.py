@@ -112,7 +112,7 @@ def resolve(agent: str, env_name: str, preset: str) -> dict[str, Any]:
         return {}
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)} or none")
-    if agent == "coghp":
+    if agent in ("coghp", "coghp-separate"):  # coghp-separate: the separate-actor ablation (its own agent)
         if preset in ABLATIONS:
             return dict(_coghp(env_name, "paper"), **ABLATIONS[preset])
         return _coghp(env_name, preset)

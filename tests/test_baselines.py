@@ -380,3 +380,57 @@ def test_each_baseline_trains_checkpoints_and_evaluates(name, tiny_pointmaze, tm
     assert out["actions"].shape == (2, 2) and out["actions"].abs().max() <= 1
     h = 1 if name == "hiql" else 0
     assert out["subgoals"].shape == (2, h, 2)
+
+
+# ---- CoGHP with a separate low-level actor (ablation) -------------------------------------------
+
+def separate_agent(seed=0):
+    agent_cls, cfg_cls = get_agent("coghp-separate")
+    cfg = cfg_cls(hidden_dims=(8, 8), feature_dim=4, decoder_hidden_dims=(8,), num_subgoals=2, subgoal_steps=3,
+                  low_actor_weight=0.7, action_alpha=1.5)
+    return agent_cls(OBS, ACT, cfg, seed=seed)
+
+
+def test_separate_actor_loss_is_coghp_subgoal_loss_plus_awr_of_the_low_actor():
+    from coghp_core.agents.coghp import CoGHPAgent
+
+    agent = separate_agent()
+    b = dict(batch(8), subgoal_targets=torch.randn(N, 2, OBS, generator=torch.Generator().manual_seed(9)))
+    loss, info = agent.actor_loss(b)
+    coghp_part, coghp_info = CoGHPAgent.actor_loss(agent, b)
+    assert float(coghp_info["action/loss"]) == 0.0  # the mixer's action slot is not trained
+    V = lambda s, g: agent.value(s[None], g[None]).mean().item()  # noqa: E731
+    with torch.no_grad():
+        near = b["subgoal_targets"][:, -1]
+        z1 = agent.value.phi(b["observations"], near)
+        mu = agent.low_actor(torch.cat([b["observations"], z1], -1))
+    low = 0.0
+    for i in range(N):
+        adv = V(b["next_observations"][i], near[i]) - V(b["observations"][i], near[i])
+        low += -0.7 * min(math.exp(1.5 * adv), 100.0) * logp(mu[i], b["actions"][i]) / N
+    assert loss.item() == pytest.approx(coghp_part.item() + low, rel=1e-5)
+    assert float(info["low_actor/loss"]) == pytest.approx(low, rel=1e-5)
+
+
+def test_separate_actor_acts_from_the_generated_nearest_subgoal():
+    agent = separate_agent()
+    obs, goals = torch.randn(3, OBS), torch.randn(3, OBS)
+    out = agent.act(obs, goals)
+    with torch.no_grad():
+        want = agent.low_actor(torch.cat([obs, out["latents"][:, -1]], -1)).clamp(-1, 1)
+    torch.testing.assert_close(out["actions"], want)
+    assert out["subgoals"].shape == (3, 2, OBS)
+    with pytest.raises(ConfigError, match="num_subgoals"):
+        get_agent("coghp-separate")[1](num_subgoals=0).validate()
+
+
+def test_separate_actor_trains_and_reloads(tiny_pointmaze, tmp_path):
+    spec = TrainSpec(env_name="pointmaze-medium-navigate-v0", agent="coghp-separate", steps=3,
+                     dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "sep"), log_every=1, ckpt_every=3, threads=1,
+                     overrides={"hidden_dims": [16], "decoder_hidden_dims": [8], "batch_size": 16})
+    run = train(spec, show_progress=False)
+    payload = load_checkpoint(run)
+    agent = build_agent(payload)
+    assert payload["config"]["action_weight"] == 0.0 and payload["config"]["subgoal_steps"] == 25  # paper preset
+    for k, v in payload["state"]["low_actor"].items():
+        assert torch.equal(agent.low_actor.state_dict()[k], v)

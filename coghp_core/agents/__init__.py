@@ -7,6 +7,7 @@ Every agent class takes (obs_dim, action_dim, config, device, seed) and offers `
 from __future__ import annotations
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.agents.coghp_separate import CoGHPSeparateAgent, CoGHPSeparateConfig
 from coghp_core.agents.crl import CRLAgent, CRLConfig
 from coghp_core.agents.gcbc import GCBCAgent, GCBCConfig
 from coghp_core.agents.gciql import GCIQLAgent, GCIQLConfig
@@ -16,6 +17,7 @@ from coghp_core.agents.qrl import QRLAgent, QRLConfig
 from coghp_core.errors import ConfigError
 
 AGENTS = {"coghp": (CoGHPAgent, CoGHPConfig),
+          "coghp-separate": (CoGHPSeparateAgent, CoGHPSeparateConfig),  # ablation: separate low-level actor
           # Baselines (OGBench's algorithms): coghp_core/agents/<name>.py
           "gcbc": (GCBCAgent, GCBCConfig), "gcivl": (GCIVLAgent, GCIVLConfig), "gciql": (GCIQLAgent, GCIQLConfig),
           "qrl": (QRLAgent, QRLConfig), "crl": (CRLAgent, CRLConfig), "hiql": (HIQLAgent, HIQLConfig)}
