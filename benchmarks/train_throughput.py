@@ -75,7 +75,8 @@ def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, co
 
 
 def eval_speed(episodes: int) -> tuple[float, float]:
-    from coghp_core.evaluate import agent_act_fn, make_env, run_task
+    from coghp_core.envs import make_env
+    from coghp_core.evaluate import agent_act_fn, run_task
 
     agent = CoGHPAgent(2, 2, CoGHPConfig())
     envs = [make_env("pointmaze-medium-navigate-v0") for _ in range(episodes)]

@@ -17,16 +17,11 @@ import torch
 from tqdm import tqdm
 
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
+from coghp_core.envs import make_env, reset_env
 from coghp_core.errors import ConfigError
 
 ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
 NUM_TASKS = 5
-
-
-def make_env(env_name: str):
-    import ogbench
-
-    return ogbench.make_env_and_datasets(env_name, env_only=True)
 
 
 def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
@@ -54,9 +49,7 @@ def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = Tr
     obs, goals = [], []
     saved = np.random.get_state()
     for i, env in enumerate(envs):
-        # OGBench's resets draw their noise from numpy's global RNG, not only from `seed`.
-        np.random.seed(seed + i)
-        ob, info = env.reset(seed=seed + i, options=dict(task_id=task_id, render_goal=False))
+        ob, info = reset_env(env, seed + i, dict(task_id=task_id, render_goal=False))
         obs.append(ob)
         goals.append(info["goal"])
     np.random.set_state(saved)

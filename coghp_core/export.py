@@ -28,7 +28,7 @@ META_NAME = "policy.json"
 
 def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[float], list[float]]:
     """(a full goal state, its x/y indices or None, action low, action high) read from the env itself."""
-    from coghp_core.evaluate import make_env
+    from coghp_core.envs import make_env
 
     env = make_env(env_name)
     _, info = env.reset(seed=0, options=dict(task_id=1, render_goal=False))

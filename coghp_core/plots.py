@@ -96,7 +96,8 @@ def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> l
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from coghp_core.evaluate import evaluate, make_env
+    from coghp_core.envs import make_env
+    from coghp_core.evaluate import evaluate
 
     payload = load_checkpoint(run)
     env_name = payload["env_name"]

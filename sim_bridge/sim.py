@@ -12,23 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coghp_core.envs import make_env
 from coghp_core.errors import ConfigError
 
 RANDOM_GOAL = 0
 SUPPORTED_PREFIXES = ("pointmaze-", "antmaze-", "cube-")
-
-
-def _pinned_action_space(u):
-    """The action space the env samples its reset-time random actions from, made seedable.
-
-    Manipspace envs build a new, unseeded Box on every `action_space` access, so their goal
-    observation (taken after two random actions) could not be reproduced; this instance gets a
-    subclass whose `action_space` is one fixed Box. Maze envs keep theirs already.
-    """
-    space = u.action_space
-    if isinstance(getattr(type(u), "action_space", None), property):
-        u.__class__ = type(type(u).__name__, (type(u),), {"action_space": property(lambda self: space)})
-    return space
 
 
 @dataclass(frozen=True)
@@ -75,12 +63,7 @@ class Simulation:
         if not env_name.startswith(SUPPORTED_PREFIXES):
             raise ConfigError(f"unsupported env {env_name!r}: use an OGBench dataset name starting with "
                               f"{', '.join(SUPPORTED_PREFIXES)} (e.g. pointmaze-medium-navigate-v0)")
-        import ogbench  # heavy import (MuJoCo, gymnasium); deferred so `--help` stays fast
-
-        try:
-            self.env = ogbench.make_env_and_datasets(env_name, env_only=True)
-        except Exception as exc:  # gymnasium raises several types for unknown ids
-            raise ConfigError(f"cannot make OGBench env for {env_name!r}: {exc}") from exc
+        self.env = make_env(env_name)
         self.env_name = env_name
         self.seed = int(seed)
         self._u = self.env.unwrapped
@@ -96,7 +79,7 @@ class Simulation:
         # Control period: gymnasium MujocoEnv exposes `dt`; manipspace stores its control timestep.
         self.dt = float(getattr(self._u, "dt", None) or self._u._control_timestep)
         self.num_tasks = int(self._u.num_tasks)
-        self._action_space = _pinned_action_space(self._u)
+        self._action_space = self._u.action_space  # one fixed Box: make_env pinned it
         self._rng = np.random.default_rng(self.seed)
         self._seeded = False
         self._info: dict = {}

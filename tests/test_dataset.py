@@ -190,18 +190,3 @@ def test_float_terminals_accepted(nav_dir: Path) -> None:
     env, train, _ = dataset.load(NAV, nav_dir)
     assert train["terminals"].sum() == 6
     env.close()
-
-
-def test_make_env_from_dataset_name_and_env_id() -> None:
-    for name in (NAV, "pointmaze-medium-v0"):
-        env = dataset.make_env(name)
-        assert env.spec.id == "pointmaze-medium-v0"
-        assert env.spec.max_episode_steps == 1000
-        ob, info = env.reset(options={"task_id": 1})
-        assert ob.shape == (2,) and info["goal"].shape == (2,)
-        env.close()
-
-
-def test_make_env_unknown() -> None:
-    with pytest.raises(ConfigError, match="unknown environment"):
-        dataset.make_env("nothing-here-navigate-v0")

@@ -165,7 +165,7 @@ def test_pose_is_the_agent_position(maze):
 def test_unknown_env_is_a_config_error():
     with pytest.raises(ConfigError, match="unsupported env"):
         Simulation("humanoid-walk-v0")
-    with pytest.raises(ConfigError, match="cannot make"):
+    with pytest.raises(ConfigError, match="unknown environment"):
         Simulation("pointmaze-nowhere-navigate-v0")
 
 

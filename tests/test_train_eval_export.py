@@ -10,7 +10,8 @@ import torch
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.cli import main as cli
 from coghp_core.errors import CheckpointError
-from coghp_core.evaluate import agent_act_fn, evaluate, make_env, run_task
+from coghp_core.envs import make_env, reset_env
+from coghp_core.evaluate import agent_act_fn, evaluate, run_task
 from coghp_core.export import export
 from coghp_core.runtime import Policy
 from coghp_core.train import TrainSpec, train
@@ -160,8 +161,7 @@ def test_evaluation_counts_success_at_episode_end():
     res = run_task(envs, oracle, task_id=1, seed=11)
     manual = []
     for i in range(3):
-        np.random.seed(11 + i)
-        ob, info = env.reset(seed=11 + i, options=dict(task_id=1, render_goal=False))
+        ob, info = reset_env(env, 11 + i, dict(task_id=1, render_goal=False))
         goal, done, steps = info["goal"], False, 0
         while not done:
             ob, _, term, trunc, info = env.step(direction(ob, goal))

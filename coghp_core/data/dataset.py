@@ -134,12 +134,3 @@ def load(env_name: str, dataset_dir: str | Path, **kwargs: Any) -> tuple[gymnasi
         raise ConfigError(f"cannot make the environment for {env_name!r}: {exc}") from None
 
 
-def make_env(env_name: str, **kwargs: Any) -> gymnasium.Env:
-    """The evaluation environment for a dataset name (e.g. pointmaze-medium-navigate-v0) or env id
-    (e.g. pointmaze-medium-v0), without any dataset; `kwargs` go to the environment."""
-    try:
-        if env_name in gymnasium.registry:
-            return gymnasium.make(env_name, **kwargs)
-        return ogbench.make_env_and_datasets(env_name, env_only=True, **kwargs)
-    except gymnasium.error.Error as exc:
-        raise ConfigError(f"unknown environment {env_name!r}: {exc}") from None
