@@ -25,10 +25,11 @@ from coghp_core.errors import CoGHPError
 from coghp_ros.controller import Controller
 from coghp_ros.markers import clear_markers, subgoal_markers
 from coghp_ros.messages import InvalidMessage, action_to_msg, subgoals_to_msg
+from coghp_ros.node_rerun import MODES as RERUN_MODES
+from coghp_ros.node_rerun import NodeRecorder, make_recorder
 
 NODE_NAME = "policy_node"
 CONTROL_MODES = ("event", "timer")
-RERUN_MODES = ("off", "save", "spawn", "connect")
 
 # Event mode answers every observation, so none may be dropped on the way in or out: reliable with
 # room for a burst. Volatile durability keeps it compatible with any reliable publisher.
@@ -76,12 +77,11 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
         "frame of the subgoal markers and of goal_pose messages", ParameterType.PARAMETER_STRING,
         read_only=False)),
     "rerun_mode": ("off", _descriptor(
-        "Rerun logging of position, goal and subgoal chain: off, save (to rerun_path), spawn a "
-        "viewer, connect to a running viewer", ParameterType.PARAMETER_STRING,
-        constraints="one of: off, save, spawn, connect")),
+        "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
+        "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
+        ParameterType.PARAMETER_STRING, constraints="one of: " + ", ".join(RERUN_MODES))),
     "rerun_path": ("policy_node.rrd", _descriptor(
-        "save: the .rrd file to write; connect: the viewer's gRPC URL (empty = default)",
-        ParameterType.PARAMETER_STRING)),
+        "rerun_mode save: the .rrd file to write", ParameterType.PARAMETER_STRING)),
 }
 
 
@@ -101,7 +101,7 @@ class PolicyNode(LifecycleNode):
         self._frame_id = self._param("frame_id")
         self._subscriptions_and_timer: list = []
         self._action_pub = self._subgoal_pub = self._marker_pub = None
-        self._recorder = None
+        self._recorder: NodeRecorder | None = None
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -113,13 +113,14 @@ class PolicyNode(LifecycleNode):
     # --- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
-            self.controller = self._load_controller()
-            self._recorder = self._make_recorder()
+            controller = self._load_controller()
+            self._recorder = make_recorder(self._param("rerun_mode"), self._param("rerun_path"),
+                                           controller.meta.env_name)
         except CoGHPError as exc:
             return self._configure_failed(str(exc))
         except Exception as exc:  # noqa: BLE001 - rclpy swallows it silently; say what went wrong, in one line
             return self._configure_failed(f"cannot load policy: {type(exc).__name__}: {exc}")
-        self.config_error = None
+        self.controller, self.config_error = controller, None
         self._action_pub = self.create_lifecycle_publisher(Float32MultiArray, "/coghp/action", STREAM_QOS)
         self._subgoal_pub = self.create_lifecycle_publisher(Float32MultiArray, "/coghp/subgoals", STREAM_QOS)
         self._marker_pub = self.create_lifecycle_publisher(MarkerArray, "/coghp/subgoal_markers", DEFAULT_QOS)
@@ -174,12 +175,6 @@ class PolicyNode(LifecycleNode):
         return Controller(policy, event_mode=mode == "event", temperature=self._param("temperature"),
                           observation_timeout=self._param("observation_timeout"))
 
-    def _make_recorder(self):
-        mode = self._param("rerun_mode")
-        if mode not in RERUN_MODES:
-            raise ConfigurationError(f"rerun_mode '{mode}' is not one of: {', '.join(RERUN_MODES)}")
-        return None
-
     def _drop_inputs(self) -> None:
         for entity in self._subscriptions_and_timer:
             entity.destroy()
@@ -191,6 +186,9 @@ class PolicyNode(LifecycleNode):
                 self.destroy_lifecycle_publisher(pub)
         self._action_pub = self._subgoal_pub = self._marker_pub = None
         self.controller = None
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
 
     # --- callbacks --------------------------------------------------------------------------
     def _now(self) -> float:
@@ -227,10 +225,12 @@ class PolicyNode(LifecycleNode):
         self._action_pub.publish(action_to_msg(out.action))
         if self._subgoal_pub.get_subscription_count():
             self._subgoal_pub.publish(subgoals_to_msg(out.subgoals))
+        c = self.controller
         if self._marker_pub.get_subscription_count():
-            c = self.controller
             self._marker_pub.publish(subgoal_markers(c.observation, out.subgoals, c.goal, c.meta.xy_indices,
                                                      self._frame_id, self.get_clock().now().to_msg()))
+        if self._recorder is not None:
+            self._recorder.log(c.observation, c.goal, out.action, out.subgoals)
 
     def _log_rejected(self, exc: InvalidMessage) -> None:
         self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=1.0)
@@ -240,6 +240,8 @@ class PolicyNode(LifecycleNode):
             response.success, response.message = False, "not configured: no policy loaded"
             return response
         self.controller.reset()
+        if self._recorder is not None:
+            self._recorder.reset()
         self._marker_pub.publish(clear_markers(self._frame_id, self.get_clock().now().to_msg()))
         response.success, response.message = True, "goal and observation cleared; waiting for goal"
         return response

@@ -403,3 +403,41 @@ def test_truncated_weights_exit_with_one_clear_line(ros_env, tmp_path, policy_di
     code, lines = _start_failure(ros_env, f"policy_path:={broken}")
     assert code != 0 and len(lines) == 1, lines
     assert "corrupt or truncated" in lines[0]
+
+
+def _rrd_values(path: Path, entity: str, column: str) -> list:
+    """Values of one component column of `entity`, in `step` order (the SDK's own .rrd reader)."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and column in batch.schema.names:
+            rows += zip(batch.column("step").to_pylist(), batch.column(column).to_pylist())
+    return [v for _, v in sorted(rows, key=lambda sv: sv[0])]
+
+
+def test_rerun_save_records_position_goal_and_chain(ros_env, client, policy_dir, reference, tmp_path):
+    rrd = tmp_path / "rec" / "policy.rrd"
+    obs_list = observations(4, seed=8)
+    with policy_node(ros_env, f"policy_path:={policy_dir}", "rerun_mode:=save", f"rerun_path:={rrd}"):
+        client.prime(GOAL, obs_list[0], reference)
+        for obs in obs_list:
+            client.ping_obs(obs)
+        assert client.call(client.reset_cli, Trigger.Request()).success
+    # The node stopped on SIGINT and closed the recording; the last 4 steps are obs_list, in order.
+    agents = _rrd_values(rrd, "/world/agent", "Points3D:positions")
+    chains = _rrd_values(rrd, "/world/subgoals", "Points3D:positions")
+    assert len(agents) == len(chains) >= len(obs_list)
+    for obs, agent, chain in zip(obs_list, agents[-4:], chains[-4:]):
+        np.testing.assert_allclose(agent, [[obs[0], obs[1], 0.0]], rtol=1e-6)
+        near_to_far = reference.act(obs, GOAL).subgoals[::-1]
+        np.testing.assert_allclose(chain, np.c_[near_to_far, np.zeros(2)], rtol=1e-6)
+    np.testing.assert_allclose(_rrd_values(rrd, "/world/goal", "Points3D:positions")[-1], [[20.0, 20.0, 0.0]])
+    assert "reset: goal cleared" in _rrd_values(rrd, "/events", "TextLog:text")[-1]
+
+
+def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, policy_dir):
+    code, lines = _start_failure(ros_env, f"policy_path:={policy_dir}", "rerun_mode:=bogus")
+    assert code != 0 and len(lines) == 1, lines
+    assert "rerun_mode 'bogus' is not one of: off, save, spawn, connect" in lines[0]
