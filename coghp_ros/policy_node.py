@@ -7,6 +7,7 @@ All checking and deciding happens in `Controller`; this file only moves messages
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -17,6 +18,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
@@ -27,6 +30,9 @@ from coghp_ros.markers import clear_markers, subgoal_markers
 from coghp_ros.messages import InvalidMessage, action_to_msg, subgoals_to_msg
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
+
+if TYPE_CHECKING:
+    from coghp_core.runtime import PolicyOutput
 
 NODE_NAME = "policy_node"
 CONTROL_MODES = ("event", "timer")
@@ -99,7 +105,8 @@ class PolicyNode(LifecycleNode):
         self.config_error: str | None = None
         self._active = False
         self._frame_id = self._param("frame_id")
-        self._subscriptions_and_timer: list = []
+        self._inputs: list[Subscription] = []
+        self._act_timer: Timer | None = None
         self._action_pub = self._subgoal_pub = self._marker_pub = None
         self._recorder: NodeRecorder | None = None
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
@@ -136,13 +143,13 @@ class PolicyNode(LifecycleNode):
         return TransitionCallbackReturn.FAILURE
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._subscriptions_and_timer = [
+        self._inputs = [
             self.create_subscription(Float32MultiArray, "/coghp/observation", self._on_observation, STREAM_QOS),
             self.create_subscription(Float32MultiArray, "/coghp/goal", self._on_goal, GOAL_QOS),
             self.create_subscription(PoseStamped, "/coghp/goal_pose", self._on_goal_pose, GOAL_QOS),
         ]
         if not self.controller.event_mode:
-            self._subscriptions_and_timer.append(self.create_timer(1.0 / self._param("rate_hz"), self._on_timer))
+            self._act_timer = self.create_timer(1.0 / self._param("rate_hz"), self._on_timer)
         self._active = True
         return super().on_activate(state)
 
@@ -176,9 +183,12 @@ class PolicyNode(LifecycleNode):
                           observation_timeout=self._param("observation_timeout"))
 
     def _drop_inputs(self) -> None:
-        for entity in self._subscriptions_and_timer:
-            entity.destroy()
-        self._subscriptions_and_timer = []
+        for sub in self._inputs:
+            self.destroy_subscription(sub)
+        self._inputs = []
+        if self._act_timer is not None:
+            self.destroy_timer(self._act_timer)
+            self._act_timer = None
 
     def _release(self) -> None:
         for pub in (self._action_pub, self._subgoal_pub, self._marker_pub):
@@ -220,7 +230,7 @@ class PolicyNode(LifecycleNode):
         if out is not None:
             self._publish(out)
 
-    def _publish(self, out) -> None:
+    def _publish(self, out: PolicyOutput) -> None:
         # The action first: it is what a robot waits for; the rest is for people watching.
         self._action_pub.publish(action_to_msg(out.action))
         if self._subgoal_pub.get_subscription_count():
@@ -275,6 +285,12 @@ class PolicyNode(LifecycleNode):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        if self._recorder is not None:  # finish the .rrd even when stopped without a lifecycle shutdown
+            self._recorder.close()
+            self._recorder = None
+        super().destroy_node()
 
     def start(self) -> bool:
         """Autostart: configure then activate; False if either fails (the reason is logged)."""

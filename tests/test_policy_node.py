@@ -361,6 +361,17 @@ def test_lifecycle_without_autostart(ros_env, client, policy_dir, reference):
             assert result.success
         client.prime(GOAL, obs, reference)
         np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, GOAL).action)
+        # Deactivate stops acting (and says so), activate resumes with the same goal.
+        result = client.call(client.lifecycle_cli, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
+        assert result.success
+        client.wait_status(lambda s: s.message == "inactive (lifecycle): not acting", "WARN inactive")
+        result = client.call(client.lifecycle_cli, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
+        assert result.success
+        client.spin_until(lambda: (client.obs_pub.publish(vec_msg(obs)), client.executor.spin_once(timeout_sec=0.05),
+                                   len(client.actions) > 1)[-1], "an action after re-activation")
+        assert all(np.array_equal(a, reference.act(obs, GOAL).action) for a in client.actions)
 
 
 def _start_failure(env: dict[str, str], *params: str) -> tuple[int, list[str]]:
