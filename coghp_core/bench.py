@@ -29,7 +29,7 @@ import subprocess
 import sys
 import time
 import tomllib
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -274,7 +274,7 @@ def _last_train_time(path: Path) -> float | None:
 # ---- the grid -------------------------------------------------------------------------------------
 
 def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = None,
-             echo=print) -> tuple[list[Cell], list[str]]:
+             echo=lambda msg: print(msg, flush=True)) -> tuple[list[Cell], list[str]]:
     """Run every unfinished cell. Training cells first, then the re-evaluation cells that need them."""
     todo = [c for c in cells(suite) if finished(c, out) is None]
     skipped = len(cells(suite)) - len(todo)
@@ -290,14 +290,19 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
             batch = ready
         if not batch:
             continue
-        results = _run_ray(batch, out, ray_address) if ray_address else _run_local(batch, out, jobs)
-        for c, res in zip(batch, results):
+        def report(c: Cell, res) -> None:
             if isinstance(res, Exception):
                 errors.append(str(res))
                 echo(f"FAILED {c.env} {c.method.label} seed {c.seed}: {res}")
             else:
                 done.append(c)
                 echo(f"done {c.env} {c.method.label} seed {c.seed}: {100 * res['overall']:.1f} % ({res['wall_time_s']} s)")
+
+        if ray_address:
+            for c, res in zip(batch, _run_ray(batch, out, ray_address)):
+                report(c, res)
+        else:
+            _run_local(batch, out, jobs, report)
     return done, errors
 
 
@@ -308,9 +313,12 @@ def _safe_run(cell: Cell, out: Path):
         return exc
 
 
-def _run_local(batch: list[Cell], out: Path, jobs: int) -> list:
+def _run_local(batch: list[Cell], out: Path, jobs: int, report) -> None:
+    """Run cells in at most `jobs` processes at a time, reporting each as it finishes."""
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        return list(pool.map(lambda c: _safe_run(c, out), batch))
+        futures = {pool.submit(_safe_run, c, out): c for c in batch}
+        for fut in as_completed(futures):
+            report(futures[fut], fut.result())
 
 
 def _run_ray(batch: list[Cell], out: Path, address: str) -> list:
