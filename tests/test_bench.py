@@ -178,3 +178,22 @@ def test_ray_path_runs_cells_on_a_local_instance(tiny_pointmaze, tmp_path):
         assert bench.finished(done[0], out)["step"] == 4
     finally:
         ray.shutdown()
+
+
+def test_subgoal_noise_act_fn_matches_act_at_zero_and_perturbs_the_chain():
+    import numpy as np
+    import torch
+
+    from coghp_core.agents import get_agent
+
+    torch.manual_seed(0)
+    for name, kw in [("coghp", dict(hidden_dims=(16,), feature_dim=4, decoder_hidden_dims=(8,), num_subgoals=2)),
+                     ("hiql", dict(actor_hidden_dims=(16,), value_hidden_dims=(16,), rep_dim=4, decoder_hidden_dims=(8,)))]:
+        agent_cls, cfg_cls = get_agent(name)
+        agent = agent_cls(2, 2, cfg_cls(**kw), seed=0)
+        obs, goals = np.random.default_rng(0).normal(size=(2, 4, 2)).astype(np.float32)
+        want = agent.act(torch.from_numpy(obs), torch.from_numpy(goals))["actions"].numpy()
+        np.testing.assert_allclose(bench.noisy_subgoal_act_fn(agent, 0.0)(obs, goals)["actions"], want, atol=1e-6)
+        noisy = bench.noisy_subgoal_act_fn(agent, 1.0, seed=3)(obs, goals)["actions"]
+        assert not np.allclose(noisy, want)
+        assert np.abs(noisy).max() <= 1.0
