@@ -13,6 +13,7 @@ Targets on the project's 2-core machine: p50 <= 1 ms, p99 <= 3 ms, >= 500 action
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shlex
@@ -30,7 +31,7 @@ from std_msgs.msg import Float32MultiArray
 
 from coghp_ros.policy_node import GOAL_QOS, STREAM_QOS
 
-RATES = (250, 500, 750, 1000, 1250, 1500, 2000, 2500, 3000)
+RATES = (100, 200, 300, 400, 500, 600, 800, 1000, 1250, 1500, 2000, 2500, 3000)
 
 
 class Client(Node):
@@ -47,7 +48,8 @@ class Client(Node):
         self.actions += 1
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        self.diagnostics = msg
+        if msg.status and msg.status[0].name == "policy_node: policy":
+            self.diagnostics = msg
 
     def spin_until(self, cond, timeout: float, executor) -> bool:
         end = time.monotonic() + timeout
@@ -57,8 +59,11 @@ class Client(Node):
             executor.spin_once(timeout_sec=0.01)
         return True
 
+    def values(self) -> dict[str, str]:
+        return {kv.key: kv.value for kv in self.diagnostics.status[0].values}
+
     def expected_lengths(self) -> tuple[int, int]:
-        values = {kv.key: kv.value for kv in self.diagnostics.status[0].values}
+        values = self.values()
         return int(values["expected observation length"]), int(values["expected goal length"])
 
 
@@ -112,6 +117,7 @@ def main() -> int:
     parser.add_argument("--out", type=Path, help="write a markdown summary here")
     args = parser.parse_args()
 
+    load_before = os.getloadavg()[0]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     node_cmd = [*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}"]
@@ -138,8 +144,13 @@ def main() -> int:
         rt = round_trips(client, executor, (observations * (args.round_trips // 1000 + 1))[:args.round_trips])
         node_cpu_ms = (cpu_seconds(proc.pid) - cpu_before) / len(rt) * 1e3
         p50, p99 = np.percentile(rt, [50, 99])
+        # The node's own timing of Policy.act over its last 1000 calls (all inside the round trips).
+        seen = client.diagnostics
+        client.spin_until(lambda: client.diagnostics is not seen, 3.0, executor)
+        inference = {k: float(client.values()[f"inference {k} ms"]) for k in ("p50", "p99")}
         print(f"round trip over {len(rt)}: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {rt.max():.3f} ms; "
-              f"node CPU {node_cpu_ms:.3f} ms per action")
+              f"node CPU {node_cpu_ms:.3f} ms per action; Policy.act alone p50 {inference['p50']:.3f} ms, "
+              f"p99 {inference['p99']:.3f} ms")
         best, rows = 0.0, []
         for rate in RATES:
             sent, got, achieved = sustained(client, executor, observations, rate, args.seconds)
@@ -150,7 +161,7 @@ def main() -> int:
             best = achieved
         print(f"highest sustained rate with no dropped observation: {best:.0f} actions/s")
         if args.out:
-            _write(args.out, args, rt, node_cpu_ms, rows, best)
+            _write(args.out, args, rt, node_cpu_ms, inference, rows, best, (load_before, os.getloadavg()[0]))
     finally:
         client.destroy_node()
         rclpy.try_shutdown()
@@ -169,20 +180,32 @@ def _cpu() -> str:
     return platform.processor()
 
 
-def _write(path: Path, args, rt: np.ndarray, node_cpu_ms: float, rows, best: float) -> None:
+def _policy_line(policy: str) -> str:
+    meta = json.loads((Path(policy) / "policy.json").read_text())
+    cfg = meta["config"]
+    return (f"Policy: {meta['env_name']}, CoGHP H = {meta['num_subgoals']}, feature_dim {meta['feature_dim']}, "
+            f"MLPs {'x'.join(str(d) for d in cfg['hidden_dims'])}, backbone {cfg['backbone']}, "
+            f"observation {meta['obs_dim']}, action {meta['action_dim']}; node defaults (event mode, 1 thread).")
+
+
+def _write(path: Path, args, rt: np.ndarray, node_cpu_ms: float, inference: dict[str, float], rows,
+           best: float, load: tuple[float, float]) -> None:
     p50, p99 = np.percentile(rt, [50, 99])
     lines = [
         "# policy_node latency",
         "",
         f"Command: `.venv/bin/python benchmarks/policy_node_latency.py --policy {args.policy}`  ",
         f"Machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS).",
+        f"Python {platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS); "
+        f"1-minute load average {load[0]:.1f} before, {load[1]:.1f} after (other work on the machine counts).  ",
+        _policy_line(args.policy),
         "",
         f"Round trip (client publishes an observation, waits for the action), {len(rt)} samples:",
         "",
-        "| p50 | p99 | max | node CPU per action |",
-        "| --- | --- | --- | --- |",
-        f"| {p50:.3f} ms | {p99:.3f} ms | {rt.max():.3f} ms | {node_cpu_ms:.3f} ms |",
+        "| p50 | p99 | max | node CPU per action | Policy.act in the node p50 / p99 |",
+        "| --- | --- | --- | --- | --- |",
+        f"| {p50:.3f} ms | {p99:.3f} ms | {rt.max():.3f} ms | {node_cpu_ms:.3f} ms | "
+        f"{inference['p50']:.3f} / {inference['p99']:.3f} ms |",
         "",
         f"Sustained event mode, {args.seconds:g} s per rate (reliable QoS, depth 100):",
         "",
