@@ -51,7 +51,7 @@ class _PhiOnly(nn.Module):
 
     def __init__(self, obs_dim: int, cfg: CoGHPConfig):
         super().__init__()
-        self.goal_rep = Encoder(2 * obs_dim, cfg.hidden_dims, cfg.feature_dim)
+        self.goal_rep = Encoder(2 * obs_dim, cfg.hidden_dims, cfg.feature_dim, gelu=cfg.gelu)
 
     def phi(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         return self.goal_rep(torch.cat([states, goals], dim=-1))
@@ -64,7 +64,7 @@ class Policy:
         self.meta, self.cfg = meta, cfg
         self.phi = _PhiOnly(meta.obs_dim, cfg)
         self.policy = ChainOfGoalsPolicy(meta.obs_dim, meta.action_dim, cfg)
-        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, meta.obs_dim)
+        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, meta.obs_dim, gelu=cfg.gelu)
         for prefix, module in (("goal_rep.", self.phi.goal_rep), ("policy.", self.policy), ("decoder.", self.decoder)):
             sub = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
             try:

@@ -58,6 +58,7 @@ class CoGHPConfig:
     mixer_layer_norm: bool = True  # the paper's block; the reference code has none (False)
     goal_encoding: str = "concat"  # e_g = phi([s; g]) ("concat", navigation) or feature MLP of g ("separate")
     decoder_hidden_dims: tuple[int, ...] = (256, 256)
+    gelu: str = "tanh"  # "tanh" approximation (Flax's default, the reference code's) or "none" (exact erf)
     # Method.
     num_subgoals: int = 1  # H (0..10)
     subgoal_steps: int = 25  # k
@@ -78,8 +79,8 @@ class CoGHPConfig:
     precision: str = "fp32"  # "bf16": autocast matmuls in bf16, losses in fp32
 
     def validate(self) -> "CoGHPConfig":
-        choices = {"backbone": BACKBONES, "causal_mixer": CAUSAL_MIXERS, "generation_order": ORDERS,
-                   "goal_encoding": GOAL_ENCODINGS, "precision": PRECISIONS}
+        choices = {"gelu": ("tanh", "none"), "backbone": BACKBONES, "causal_mixer": CAUSAL_MIXERS,
+                   "generation_order": ORDERS, "goal_encoding": GOAL_ENCODINGS, "precision": PRECISIONS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
@@ -99,6 +100,8 @@ class CoGHPConfig:
         if unknown:
             raise ConfigError(f"unknown CoGHP config keys: {', '.join(unknown)}")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        # Runs saved before the `gelu` field existed were trained with the exact erf GELU.
+        values.setdefault("gelu", "none")
         return cls(**values).validate()
 
 
@@ -110,16 +113,16 @@ class ChainOfGoalsPolicy(nn.Module):
         f, h = cfg.feature_dim, cfg.num_subgoals
         self.cfg = cfg
         self.num_tokens = h + 3
-        self.state_encoder = Encoder(obs_dim, cfg.hidden_dims, f)  # e_o (and e_g for "separate")
+        self.state_encoder = Encoder(obs_dim, cfg.hidden_dims, f, gelu=cfg.gelu)  # e_o (and e_g for "separate")
         # z~_1..H slots in generation order, then z~_a.
         self.init_tokens = nn.Parameter(torch.randn(h + 1, f) * 0.1)
         if cfg.backbone == "mixer":
             self.backbone = MixerBackbone(self.num_tokens, f, cfg.num_mixer_blocks, cfg.mixer_hidden, cfg.mixer_hidden,
-                                          cfg.causal_mixer, cfg.mixer_layer_norm)
+                                          cfg.causal_mixer, cfg.mixer_layer_norm, cfg.gelu)
         else:
             self.backbone = TransformerBackbone(self.num_tokens, f, cfg.transformer_layers)
-        self.subgoal_head = GaussianHead(f, cfg.hidden_dims, f)
-        self.action_head = GaussianHead(f, cfg.hidden_dims, action_dim)
+        self.subgoal_head = GaussianHead(f, cfg.hidden_dims, f, cfg.gelu)
+        self.action_head = GaussianHead(f, cfg.hidden_dims, action_dim, cfg.gelu)
 
     def embed(self, obs: torch.Tensor, goal: torch.Tensor, value: GoalConditionedValue) -> tuple[torch.Tensor, torch.Tensor]:
         e_o = self.state_encoder(obs)
@@ -188,10 +191,11 @@ class CoGHPAgent:
         torch.manual_seed(seed)
         self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
         self.device = torch.device(device)
-        self.value = GoalConditionedValue(obs_dim, cfg.feature_dim, cfg.hidden_dims, cfg.hidden_dims).to(self.device)
+        self.value = GoalConditionedValue(obs_dim, cfg.feature_dim, cfg.hidden_dims, cfg.hidden_dims,
+                                          gelu=cfg.gelu).to(self.device)
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         self.policy = ChainOfGoalsPolicy(obs_dim, action_dim, cfg).to(self.device)
-        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim).to(self.device)
+        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim, gelu=cfg.gelu).to(self.device)
         # Fused Adam: one kernel per step instead of a dozen elementwise ops per parameter.
         self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr, fused=True)
         actor_params = list(self.policy.parameters()) + list(self.decoder.parameters())

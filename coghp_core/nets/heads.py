@@ -13,9 +13,9 @@ from coghp_core.nets.mlp import MLP
 class GaussianHead(nn.Module):
     """Mean from an MLP; std fixed at 1 during training and scaled by the sampling temperature."""
 
-    def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int):
+    def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int, gelu: str = "tanh"):
         super().__init__()
-        self.net = MLP(in_dim, hidden_dims, out_dim, layer_norm=False, final_init_scale=1e-2)
+        self.net = MLP(in_dim, hidden_dims, out_dim, layer_norm=False, final_init_scale=1e-2, gelu=gelu)
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         return self.net(h)

@@ -1,4 +1,8 @@
-"""MLPs in OGBench's style: Linear -> GELU -> LayerNorm per hidden layer, and length normalisation."""
+"""MLPs in OGBench's style: Linear -> GELU -> LayerNorm per hidden layer, and length normalisation.
+
+`gelu` is "tanh" (the tanh approximation: Flax's `nn.gelu` default, so what the JAX reference
+code trains with, and about 10x faster than the erf form on CPU) or "none" (exact erf GELU).
+"""
 from __future__ import annotations
 
 import math
@@ -19,7 +23,8 @@ def init_linear(layer: nn.Linear, scale: float = 1.0) -> nn.Linear:
 
 class MLP(nn.Module):
     def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int | None = None,
-                 layer_norm: bool = True, activate_final: bool = False, final_init_scale: float = 1.0):
+                 layer_norm: bool = True, activate_final: bool = False, final_init_scale: float = 1.0,
+                 gelu: str = "tanh"):
         super().__init__()
         dims = [in_dim, *hidden_dims] + ([out_dim] if out_dim is not None else [])
         layers: list[nn.Module] = []
@@ -29,7 +34,7 @@ class MLP(nn.Module):
             layers.append(init_linear(nn.Linear(dims[i], dims[i + 1]),
                                       final_init_scale if (last and out_dim is not None) else 1.0))
             if not last or activate_final:
-                layers.append(nn.GELU())
+                layers.append(nn.GELU(approximate=gelu))
                 if layer_norm:
                     layers.append(nn.LayerNorm(dims[i + 1]))
         self.net = nn.Sequential(*layers)
@@ -47,9 +52,10 @@ def length_normalize(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
 class Encoder(nn.Module):
     """MLP followed by length normalisation: the goal representation phi and the feature MLP."""
 
-    def __init__(self, in_dim: int, hidden_dims: Sequence[int], feature_dim: int, layer_norm: bool = True):
+    def __init__(self, in_dim: int, hidden_dims: Sequence[int], feature_dim: int, layer_norm: bool = True,
+                 gelu: str = "tanh"):
         super().__init__()
-        self.mlp = MLP(in_dim, hidden_dims, feature_dim, layer_norm=layer_norm)
+        self.mlp = MLP(in_dim, hidden_dims, feature_dim, layer_norm=layer_norm, gelu=gelu)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return length_normalize(self.mlp(x))
@@ -58,8 +64,10 @@ class Encoder(nn.Module):
 class EnsembleMLP(nn.Module):
     """`num` independent MLPs evaluated in one batched matmul per layer (value ensembles)."""
 
-    def __init__(self, num: int, in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool = True):
+    def __init__(self, num: int, in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool = True,
+                 gelu: str = "tanh"):
         super().__init__()
+        self.gelu = gelu
         dims = [in_dim, *hidden_dims, out_dim]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -82,7 +90,7 @@ class EnsembleMLP(nn.Module):
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             x = torch.baddbmm(b, x, w)
             if i < n_layers - 1:
-                x = nn.functional.gelu(x)
+                x = nn.functional.gelu(x, approximate=self.gelu)
                 if self.ln_scales is not None:
                     x = nn.functional.layer_norm(x, x.shape[-1:]) * self.ln_scales[i] + self.ln_shifts[i]
         return x

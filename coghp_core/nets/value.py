@@ -13,10 +13,11 @@ class GoalConditionedValue(nn.Module):
     """An ensemble of value heads over [s, phi([s; g])]; phi is length-normalised to norm sqrt(dim)."""
 
     def __init__(self, obs_dim: int, feature_dim: int, hidden_dims: Sequence[int] = (512, 512, 512),
-                 rep_hidden_dims: Sequence[int] = (512, 512, 512), num_heads: int = 2, layer_norm: bool = True):
+                 rep_hidden_dims: Sequence[int] = (512, 512, 512), num_heads: int = 2, layer_norm: bool = True,
+                 gelu: str = "tanh"):
         super().__init__()
-        self.goal_rep = Encoder(2 * obs_dim, rep_hidden_dims, feature_dim, layer_norm=layer_norm)
-        self.heads = EnsembleMLP(num_heads, obs_dim + feature_dim, hidden_dims, 1, layer_norm=layer_norm)
+        self.goal_rep = Encoder(2 * obs_dim, rep_hidden_dims, feature_dim, layer_norm=layer_norm, gelu=gelu)
+        self.heads = EnsembleMLP(num_heads, obs_dim + feature_dim, hidden_dims, 1, layer_norm=layer_norm, gelu=gelu)
 
     def phi(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         return self.goal_rep(torch.cat([states, goals], dim=-1))
