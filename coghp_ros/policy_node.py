@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -30,6 +30,7 @@ from coghp_ros.markers import clear_markers, subgoal_markers
 from coghp_ros.messages import InvalidMessage, action_to_msg, subgoals_to_msg
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
+from coghp_ros.params import descriptor
 
 if TYPE_CHECKING:
     from coghp_core.runtime import PolicyOutput
@@ -46,47 +47,35 @@ GOAL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=H
 DEFAULT_QOS = 10
 
 
-def _descriptor(description: str, type_: int, *, read_only: bool = True, constraints: str = "",
-                float_range: tuple[float, float] | None = None,
-                int_range: tuple[int, int] | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=type_, read_only=read_only,
-                            additional_constraints=constraints)
-    if float_range:
-        d.floating_point_range = [FloatingPointRange(from_value=float_range[0], to_value=float_range[1])]
-    if int_range:
-        d.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
-    return d
-
-
 # name -> (default, descriptor). Read-only where a change would need a reload or new timers.
 PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
-    "policy_path": ("", _descriptor(
+    "policy_path": ("", descriptor(
         "exported policy directory or file (`coghp export RUN --out DIR`); required",
         ParameterType.PARAMETER_STRING)),
-    "autostart": (True, _descriptor(
+    "autostart": (True, descriptor(
         "configure and activate at start, so `ros2 run` alone serves actions; false: wait for "
         "lifecycle transitions", ParameterType.PARAMETER_BOOL)),
-    "control_mode": ("event", _descriptor(
+    "control_mode": ("event", descriptor(
         "event: one action per observation; timer: act at rate_hz on the newest observation",
         ParameterType.PARAMETER_STRING, constraints="one of: event, timer")),
-    "rate_hz": (50.0, _descriptor(
+    "rate_hz": (50.0, descriptor(
         "timer mode: actions per second", ParameterType.PARAMETER_DOUBLE, float_range=(0.1, 1000.0))),
-    "observation_timeout": (0.5, _descriptor(
+    "observation_timeout": (0.5, descriptor(
         "timer mode: seconds after which the newest observation is stale and no action is sent; 0 = never",
         ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 3600.0))),
-    "temperature": (0.0, _descriptor(
+    "temperature": (0.0, descriptor(
         "action sampling temperature; 0 = deterministic (the Gaussian means)",
         ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 10.0))),
-    "num_threads": (1, _descriptor(
+    "num_threads": (1, descriptor(
         "CPU threads for inference", ParameterType.PARAMETER_INTEGER, int_range=(1, 256))),
-    "frame_id": ("map", _descriptor(
+    "frame_id": ("map", descriptor(
         "frame of the subgoal markers and of goal_pose messages", ParameterType.PARAMETER_STRING,
         read_only=False)),
-    "rerun_mode": ("off", _descriptor(
+    "rerun_mode": ("off", descriptor(
         "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
         "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
         ParameterType.PARAMETER_STRING, constraints="one of: " + ", ".join(RERUN_MODES))),
-    "rerun_path": ("policy_node.rrd", _descriptor(
+    "rerun_path": ("policy_node.rrd", descriptor(
         "rerun_mode save: the .rrd file to write", ParameterType.PARAMETER_STRING)),
 }
 

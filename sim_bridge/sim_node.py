@@ -29,7 +29,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 
 from coghp_core.errors import CoGHPError
 from coghp_ros.messages import InvalidMessage, subgoals_from_msg
+from coghp_ros.params import descriptor
 from sim_bridge.sim import Simulation, StepResult, evaluation_seed
 
 NODE_NAME = "sim_node"
@@ -55,51 +56,39 @@ GOAL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=H
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _descriptor(description: str, type_: int, *, constraints: str = "",
-                float_range: tuple[float, float] | None = None,
-                int_range: tuple[int, int] | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=type_, read_only=True,
-                            additional_constraints=constraints)
-    if float_range:
-        d.floating_point_range = [FloatingPointRange(from_value=float_range[0], to_value=float_range[1])]
-    if int_range:
-        d.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
-    return d
-
-
 PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
-    "env": ("pointmaze-medium-navigate-v0", _descriptor(
+    "env": ("pointmaze-medium-navigate-v0", descriptor(
         "OGBench dataset name of the environment: pointmaze-{medium,large,giant}-*, antmaze-*, cube-*",
         ParameterType.PARAMETER_STRING)),
-    "task_id": (1, _descriptor(
+    "task_id": (1, descriptor(
         "1..5: OGBench evaluation task; 0: a random start and goal; -1: every evaluation task in turn "
         "(`episodes` each, task by task, as OGBench evaluates)", ParameterType.PARAMETER_INTEGER,
         int_range=(-1, 5))),
-    "mode": ("lockstep", _descriptor(
+    "mode": ("lockstep", descriptor(
         "lockstep: one step per received action (deterministic); realtime: step at the env's control "
         "rate with the newest action", ParameterType.PARAMETER_STRING, constraints="one of: lockstep, realtime")),
-    "seed": (0, _descriptor(
+    "seed": (0, descriptor(
         "base seed: episode k (from 0) of task t is seeded with seed + 1000·t + k, as `coghp eval` seeds "
         "its episodes; ~/reset replays the current episode's seed", ParameterType.PARAMETER_INTEGER)),
-    "episodes": (0, _descriptor(
+    "episodes": (0, descriptor(
         "episodes to run (per task when task_id is -1), then exit; 0 = run until stopped",
         ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
-    "max_steps": (0, _descriptor(
+    "max_steps": (0, descriptor(
         "end each episode after at most this many steps, up to the env's registered limit (quick smoke "
         "runs); 0 = that limit", ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
-    "publish_goal": (True, _descriptor(
+    "publish_goal": (True, descriptor(
         "publish the episode's goal state on /coghp/goal at each reset", ParameterType.PARAMETER_BOOL)),
-    "rrd_path": ("", _descriptor(
+    "rrd_path": ("", descriptor(
         "Rerun recording (.rrd) of the run: scene, path, goal, subgoal chains, actions; empty = off",
         ParameterType.PARAMETER_STRING)),
-    "action_timeout": (0.5, _descriptor(
+    "action_timeout": (0.5, descriptor(
         "realtime: seconds after which the newest action is stale and the zero action is applied; "
         "lockstep: seconds of waiting for an action before a warning", ParameterType.PARAMETER_DOUBLE,
         float_range=(0.001, 3600.0))),
-    "goal_delay": (0.05, _descriptor(
+    "goal_delay": (0.05, descriptor(
         "lockstep with publish_goal: seconds between an episode's goal and its first observation",
         ParameterType.PARAMETER_DOUBLE, float_range=(0.0, 10.0))),
-    "frame_id": ("map", _descriptor("frame of /sim/pose", ParameterType.PARAMETER_STRING)),
+    "frame_id": ("map", descriptor("frame of /sim/pose", ParameterType.PARAMETER_STRING)),
 }
 
 

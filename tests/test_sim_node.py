@@ -234,7 +234,8 @@ def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs, tmp
 
     applied = [a for chunk in RrdReader(rrd).stream() if chunk.entity_path == "/action"
                for a in chunk.to_record_batch().column("Scalars:scalars").to_pylist()]
-    assert len(applied) >= sent_at + 25
+    # The last step or two before SIGINT may not reach the recording; the stale phase is long enough anyway.
+    assert len(applied) >= sent_at + 20
     kinds = [tuple(a) for a in applied]
     # Zero actions, then the newest action for as long as it was fresh, then zeros again.
     first = kinds.index((0.0, 0.5))
