@@ -41,7 +41,7 @@ class CoGHPSeparateAgent(CoGHPAgent):
     def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPSeparateConfig, device: str | torch.device = "cpu",
                  seed: int = 0):
         super().__init__(obs_dim, action_dim, cfg, device, seed)
-        self.low_actor = GaussianHead(obs_dim + cfg.feature_dim, cfg.hidden_dims, action_dim).to(self.device)
+        self.low_actor = GaussianHead(obs_dim + cfg.feature_dim, cfg.hidden_dims, action_dim, cfg.gelu).to(self.device)
         self.actor_opt.add_param_group({"params": list(self.low_actor.parameters())})
 
     def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, Any]]:
