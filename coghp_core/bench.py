@@ -555,6 +555,8 @@ def run(args: argparse.Namespace) -> int:
                     print("   ", shlex.join(cmd))
         return 0
     errors: list[str] = []
+    if args.report_only and (out / "suite.json").exists():  # keep the command that ran the grid
+        command = json.loads((out / "suite.json").read_text()).get("command") or command
     if not args.report_only:
         write_json(out / "suite.json", {"suite": asdict(suite), "command": command})
         _, errors = run_grid(suite, out, args.jobs, args.ray_address)
