@@ -113,6 +113,17 @@ def test_cli_train_eval_export_and_runtime_agree(tiny_pointmaze, tmp_path, capsy
     np.testing.assert_array_equal(policy.goal_from_xy(3.0, 4.0), [3.0, 4.0])
 
 
+def test_bf16_trained_run_acts_in_fp32_exactly_like_its_exported_runtime(tiny_pointmaze, tmp_path):
+    run = train(spec(tiny_pointmaze, tmp_path / "r", 3, precision="bf16", num_subgoals=2), show_progress=False)
+    policy = Policy.load(export(run, tmp_path / "p"))
+    agent = build_agent(load_checkpoint(run), with_optimizers=False)
+    obs, goal = np.array([1.0, 2.0], np.float32), np.array([15.0, 9.0], np.float32)
+    ref = agent.act(torch.from_numpy(obs[None]), torch.from_numpy(goal[None]))
+    got = policy.act(obs, goal)
+    np.testing.assert_allclose(got.action, ref["actions"][0].numpy(), atol=1e-6)
+    np.testing.assert_allclose(got.latents, ref["latents"][0].numpy(), atol=1e-5)
+
+
 def test_runtime_rejects_bad_policy_dirs(tmp_path):
     with pytest.raises(CheckpointError, match="coghp export"):
         Policy.load(tmp_path)

@@ -308,13 +308,15 @@ class CoGHPAgent:
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,
             generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Batched actions (clipped to [-1, 1]), subgoal latents and decoded subgoals, far->near."""
-        with self.autocast():
-            e_o, e_g = self.policy.embed(obs, goals, self.value)
-            _, filled, action = self.policy.generate(e_o, e_g, temperature, generator)
-            latents = from_generation_order(filled, self.cfg.generation_order)
-            decoded = self.decoder(latents)
-        return {"actions": action.float().clamp(-1.0, 1.0), "latents": latents.float(), "subgoals": decoded.float()}
+        """Batched actions (clipped to [-1, 1]), subgoal latents and decoded subgoals, far->near.
+
+        Always fp32, whatever the training precision: evaluation then computes exactly what the
+        exported runtime computes on a robot.
+        """
+        e_o, e_g = self.policy.embed(obs, goals, self.value)
+        _, filled, action = self.policy.generate(e_o, e_g, temperature, generator)
+        latents = from_generation_order(filled, self.cfg.generation_order)
+        return {"actions": action.clamp(-1.0, 1.0), "latents": latents, "subgoals": self.decoder(latents)}
 
     # ---- state ---------------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

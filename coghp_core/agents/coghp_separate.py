@@ -61,15 +61,15 @@ class CoGHPSeparateAgent(CoGHPAgent):
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,
             generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        with self.autocast():
-            e_o, e_g = self.policy.embed(obs, goals, self.value)
-            _, filled, _ = self.policy.generate(e_o, e_g, temperature, generator)
-            latents = from_generation_order(filled, self.cfg.generation_order)  # far -> near
-            mean = self.low_actor(torch.cat([obs, latents[:, -1].to(obs.dtype)], dim=-1)).float()
-            decoded = self.decoder(latents)
+        # fp32 like CoGHPAgent.act, whatever the training precision.
+        e_o, e_g = self.policy.embed(obs, goals, self.value)
+        _, filled, _ = self.policy.generate(e_o, e_g, temperature, generator)
+        latents = from_generation_order(filled, self.cfg.generation_order)  # far -> near
+        mean = self.low_actor(torch.cat([obs, latents[:, -1]], dim=-1))
+        decoded = self.decoder(latents)
         if temperature > 0:
             mean = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
-        return {"actions": mean.clamp(-1.0, 1.0), "latents": latents.float(), "subgoals": decoded.float()}
+        return {"actions": mean.clamp(-1.0, 1.0), "latents": latents, "subgoals": decoded}
 
     def modules(self) -> dict[str, nn.Module]:
         return {**super().modules(), "low_actor": self.low_actor}
