@@ -424,7 +424,8 @@ def plot_curves(suite: Suite, out: Path) -> list[Path]:
         for m in suite.methods:
             if m.source is not None:
                 continue
-            curves = [read_curve(Cell(env, m, s, suite).run_dir(out)) for s in suite.seeds]
+            done = [Cell(env, m, s, suite) for s in suite.seeds if finished(Cell(env, m, s, suite), out) is not None]
+            curves = [read_curve(c.run_dir(out)) for c in done]  # finished cells only
             curves = [c for c in curves if c is not None]
             if not curves:
                 continue
@@ -434,7 +435,7 @@ def plot_curves(suite: Suite, out: Path) -> list[Path]:
             ys = np.array([[dict(zip(c[0].tolist(), c[1].tolist()))[s] for s in common] for c in curves]) * 100
             mu, sd = ys.mean(0), ys.std(0)
             (line,) = ax.plot(common, mu, "-o", ms=3, label=f"{m.label} (n={len(curves)})")
-            ax.fill_between(common, mu - sd, mu + sd, color=line.get_color(), alpha=0.2)
+            ax.fill_between(common, np.clip(mu - sd, 0, 100), np.clip(mu + sd, 0, 100), color=line.get_color(), alpha=0.2)
             drawn = True
         if not drawn:
             plt.close(fig)
