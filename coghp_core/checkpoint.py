@@ -20,6 +20,7 @@ def atomic_write_bytes(path: Path, write) -> None:
     """Call `write(file_object)` on a temporary file next to `path`, then rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600; results and policies are meant to be shared
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
