@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: installs everything into .venv (PyPI only, pinned), then
-#   scripts/run.sh main   runs the main job (the closed-loop demo, or the quickstart pipeline)
+#   scripts/run.sh main   runs the main job: the closed-loop ROS 2 demo with the shipped policy
 #   scripts/run.sh test   runs the whole test suite
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,10 +21,7 @@ fi
 
 case "${1:-main}" in
   main)
-    if .venv/bin/coghp --help | grep -q " demo "; then
-      exec .venv/bin/coghp demo "${@:2}"
-    fi
-    exec .venv/bin/coghp quickstart "${@:2}"
+    exec .venv/bin/coghp demo "${@:2}"
     ;;
   test)
     exec .venv/bin/python -m pytest -q tests "${@:2}"
