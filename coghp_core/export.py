@@ -1,7 +1,7 @@
 """Export a trained CoGHP run as a self-contained policy directory for deployment.
 
-POLICY_DIR/weights.safetensors holds the acting networks only (goal representation, policy,
-subgoal decoder); POLICY_DIR/policy.json holds what a controller needs to use them: env name,
+POLICY_DIR/weights.safetensors holds the acting networks only (for CoGHP: goal representation,
+policy, subgoal decoder; for the baselines: every network but the targets); POLICY_DIR/policy.json holds what a controller needs to use them: env name,
 dimensions, H, k, feature_dim, action bounds, the goal template that turns an (x, y) target into
 a full goal for navigation, the config, format version and the training commit. policy.json is
 written last, so a directory with it is complete. `coghp_core.runtime.Policy` loads it.
@@ -38,36 +38,50 @@ def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[fl
     return np.asarray(info["goal"], dtype=float).tolist(), xy, low, high
 
 
-def acting_state(agent) -> dict[str, Any]:
+def acting_modules(agent, agent_name: str) -> dict[str, Any]:
+    """The modules acting needs: CoGHP's lean set (phi, mixer policy, decoder), or for any other
+    agent every module but the target networks."""
+    if agent_name == "coghp":
+        return {"goal_rep": agent.value.goal_rep, "policy": agent.policy, "decoder": agent.decoder}
+    return {k: m for k, m in agent.modules().items() if not k.startswith("target")}
+
+
+def acting_state(agent, agent_name: str = "coghp") -> dict[str, Any]:
     """The tensors the runtime needs, prefixed by module (contiguous copies, as safetensors requires)."""
-    out = {}
-    for prefix, module in (("goal_rep.", agent.value.goal_rep), ("policy.", agent.policy), ("decoder.", agent.decoder)):
-        for k, v in module.state_dict().items():
-            out[prefix + k] = v.detach().contiguous().clone()
-    return out
+    return {f"{prefix}.{k}": v.detach().contiguous().clone()
+            for prefix, module in acting_modules(agent, agent_name).items() for k, v in module.state_dict().items()}
+
+
+def subgoal_shape(agent, obs_dim: int) -> tuple[int, int]:
+    """(number of subgoals, latent width) that the agent's `act` returns (CoGHP: H, HIQL: 1, flat: 0)."""
+    import torch
+
+    zeros = torch.zeros(1, obs_dim)
+    latents = agent.act(zeros, zeros)["latents"]
+    return int(latents.shape[1]), int(latents.shape[2])
 
 
 def export(run_path: str | Path, out_dir: str | Path) -> Path:
+    """Write POLICY_DIR for the run (any agent); returns the directory."""
     payload = load_checkpoint(run_path)
-    if payload["agent"] != "coghp":
-        raise CheckpointError(f"export supports coghp runs; {run_path} holds {payload['agent']!r}")
     agent = build_agent(payload, with_optimizers=False)
     env_name = payload["env_name"]
     template, xy, low, high = goal_template(env_name)
+    h, latent_dim = subgoal_shape(agent, payload["obs_dim"])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / META_NAME).unlink(missing_ok=True)  # the directory is incomplete until policy.json is back
-    weights = safetensors_save(acting_state(agent))
+    weights = safetensors_save(acting_state(agent, payload["agent"]))
     atomic_write_bytes(out / WEIGHTS_NAME, lambda f: f.write(weights))
     run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
     commit = "unknown"
     if (run_dir / "config.json").exists():
         commit = json.loads((run_dir / "config.json").read_text()).get("commit", "unknown")
     meta = {
-        "format_version": POLICY_FORMAT_VERSION, "agent": "coghp", "env_name": env_name,
+        "format_version": POLICY_FORMAT_VERSION, "agent": payload["agent"], "env_name": env_name,
         "obs_dim": payload["obs_dim"], "goal_dim": payload["obs_dim"], "action_dim": payload["action_dim"],
-        "num_subgoals": agent.cfg.num_subgoals, "subgoal_steps": agent.cfg.subgoal_steps,
-        "feature_dim": agent.cfg.feature_dim, "action_low": low, "action_high": high,
+        "num_subgoals": h, "subgoal_steps": int(getattr(agent.cfg, "subgoal_steps", 0)), "feature_dim": latent_dim,
+        "action_low": low, "action_high": high,
         "goal_template": template, "xy_indices": xy, "normalization": "none",
         "subgoal_order": "far_to_near", "config": agent.cfg.to_dict(), "training_step": int(payload["step"]),
         "training_commit": commit, "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -1,12 +1,13 @@
 """Deployment runtime: load an exported policy and map (observation, goal) -> action and subgoals.
 
-This is what the ROS node calls. It rebuilds only the acting networks (goal representation,
-policy, subgoal decoder), runs in `torch.inference_mode` on preallocated input buffers, and is
+This is what the ROS node calls. For CoGHP it rebuilds only the acting networks (goal
+representation, policy, subgoal decoder); the baselines act through their own agent class. It runs in `torch.inference_mode` on preallocated input buffers, and is
 single-threaded by default so that a controller's latency is predictable.
 """
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,16 +58,48 @@ class _PhiOnly(nn.Module):
         return self.goal_rep(torch.cat([states, goals], dim=-1))
 
 
-class Policy:
-    def __init__(self, meta: PolicyMeta, cfg: CoGHPConfig, state: dict[str, torch.Tensor], num_threads: int = 1):
-        if num_threads > 0:
-            torch.set_num_threads(num_threads)
-        self.meta, self.cfg = meta, cfg
+Actor = Callable[[torch.Tensor, torch.Tensor, float, torch.Generator], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+
+
+class _CoGHPActor:
+    """CoGHP's acting networks only (no value heads, no optimiser state): the deployment path."""
+
+    def __init__(self, meta: PolicyMeta, cfg: CoGHPConfig):
+        self.cfg = cfg
         self.phi = _PhiOnly(meta.obs_dim, cfg)
         self.policy = ChainOfGoalsPolicy(meta.obs_dim, meta.action_dim, cfg)
         self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, meta.obs_dim, gelu=cfg.gelu)
-        for prefix, module in (("goal_rep.", self.phi.goal_rep), ("policy.", self.policy), ("decoder.", self.decoder)):
-            sub = {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+        self.modules = {"goal_rep": self.phi.goal_rep, "policy": self.policy, "decoder": self.decoder}
+
+    def __call__(self, obs, goal, temperature, gen):
+        e_o, e_g = self.policy.embed(obs, goal, self.phi)
+        _, filled, action = self.policy.generate(e_o, e_g, temperature, gen)
+        latents = from_generation_order(filled, self.cfg.generation_order)
+        return action, latents, self.decoder(latents)
+
+
+class _AgentActor:
+    """Any other registered agent (the baselines), rebuilt whole and acting through its own `act`."""
+
+    def __init__(self, meta: PolicyMeta, agent_name: str, config: dict):
+        from coghp_core.agents import get_agent
+
+        agent_cls, cfg_cls = get_agent(agent_name)
+        self.agent = agent_cls(meta.obs_dim, meta.action_dim, cfg_cls.from_dict(config))
+        self.modules = {k: m for k, m in self.agent.modules().items() if not k.startswith("target")}
+
+    def __call__(self, obs, goal, temperature, gen):
+        out = self.agent.act(obs, goal, temperature, gen)
+        return out["actions"], out["latents"], out["subgoals"]
+
+
+class Policy:
+    def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int = 1):
+        if num_threads > 0:
+            torch.set_num_threads(num_threads)
+        self.meta, self._actor = meta, actor
+        for prefix, module in actor.modules.items():
+            sub = {k[len(prefix) + 1:]: v for k, v in state.items() if k.startswith(prefix + ".")}
             try:
                 module.load_state_dict(sub)
             except RuntimeError as exc:
@@ -98,10 +131,7 @@ class Policy:
             raise CheckpointError(f"{meta_path} lacks {', '.join(missing)}; re-export with this coghp version")
         if raw["format_version"] != POLICY_FORMAT_VERSION:
             raise CheckpointError(f"{p} has policy format {raw['format_version']}, this runtime reads {POLICY_FORMAT_VERSION}")
-        try:
-            cfg = CoGHPConfig.from_dict(raw["config"])
-        except CoGHPError as exc:
-            raise CheckpointError(f"{meta_path}: {exc}") from None
+        agent_name = raw.get("agent", "coghp")
         try:
             state = load_file(str(weights_path))
         except (SafetensorError, OSError, ValueError) as exc:
@@ -111,7 +141,12 @@ class Policy:
                           xy_indices=tuple(xy) if xy is not None else None)
         if len(meta.goal_template) != meta.goal_dim:
             raise CheckpointError(f"{meta_path}: goal_template has {len(meta.goal_template)} values, goal_dim is {meta.goal_dim}")
-        return cls(meta, cfg, state, num_threads)
+        try:
+            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(raw["config"])) if agent_name == "coghp"
+                     else _AgentActor(meta, agent_name, raw["config"]))
+        except CoGHPError as exc:
+            raise CheckpointError(f"{meta_path}: {exc}") from None
+        return cls(meta, actor, state, num_threads)
 
     @property
     def obs_dim(self) -> int:
@@ -140,9 +175,6 @@ class Policy:
         self._goal[0] = torch.from_numpy(np.asarray(goal, dtype=np.float32))
         if temperature > 0 and rng is not None:
             self._gen.manual_seed(int(rng.integers(2**63 - 1)))
-        e_o, e_g = self.policy.embed(self._obs, self._goal, self.phi)
-        _, filled, action = self.policy.generate(e_o, e_g, temperature, self._gen)
-        latents = from_generation_order(filled, self.cfg.generation_order)
-        subgoals = self.decoder(latents)
+        action, latents, subgoals = self._actor(self._obs, self._goal, temperature, self._gen)
         act = np.clip(action[0].numpy(), self._low, self._high).astype(np.float32)
         return PolicyOutput(action=act, subgoals=subgoals[0].numpy().copy(), latents=latents[0].numpy().copy())

@@ -124,6 +124,21 @@ def test_bf16_trained_run_acts_in_fp32_exactly_like_its_exported_runtime(tiny_po
     np.testing.assert_allclose(got.latents, ref["latents"][0].numpy(), atol=1e-5)
 
 
+@pytest.mark.parametrize("agent", ["gcbc", "hiql", "gcivl"])
+def test_baselines_export_and_act_through_the_same_runtime(agent, tiny_pointmaze, tmp_path):
+    small = {"batch_size": 32}  # default widths: each baseline names its own network fields
+    run = train(TrainSpec(env_name=ENV, agent=agent, steps=2, dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "r"),
+                          overrides=small, log_every=1, ckpt_every=2, threads=1), show_progress=False)
+    policy = Policy.load(export(run, tmp_path / "p"))
+    ref_agent = build_agent(load_checkpoint(run), with_optimizers=False)
+    obs, goal = np.array([1.0, 2.0], np.float32), np.array([15.0, 9.0], np.float32)
+    ref = ref_agent.act(torch.from_numpy(obs[None]), torch.from_numpy(goal[None]))
+    got = policy.act(obs, goal)
+    np.testing.assert_allclose(got.action, ref["actions"][0].numpy(), atol=1e-6)
+    assert policy.num_subgoals == (1 if agent == "hiql" else 0) == got.subgoals.shape[0]
+    assert json.loads((tmp_path / "p" / "policy.json").read_text())["agent"] == agent
+
+
 def test_runtime_rejects_bad_policy_dirs(tmp_path):
     with pytest.raises(CheckpointError, match="coghp export"):
         Policy.load(tmp_path)
