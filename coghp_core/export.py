@@ -18,7 +18,6 @@ import numpy as np
 from safetensors.torch import save as safetensors_save
 
 from coghp_core.checkpoint import atomic_write_bytes, build_agent, load_checkpoint, write_json
-from coghp_core.errors import CheckpointError
 from coghp_core.presets import NAVIGATION, parse_env
 
 POLICY_FORMAT_VERSION = 1

@@ -87,8 +87,8 @@ class ConfigurationError(CoGHPError):
 class PolicyNode(LifecycleNode):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
+        for name, (default, desc) in PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.controller: Controller | None = None
         self.config_error: str | None = None

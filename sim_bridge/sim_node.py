@@ -125,8 +125,8 @@ def summary_line(results: list[EpisodeResult]) -> str:
 class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
+        for name, (default, desc) in PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
         if p["mode"] not in MODES:
             raise CoGHPError(f"mode '{p['mode']}' is not one of: {', '.join(MODES)}")

@@ -40,3 +40,17 @@ def tiny_pointmaze(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("data")
     generate("pointmaze-medium-navigate-v0", out, episodes=6, seed=0, show_progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_policy_dir(tiny_pointmaze, tmp_path_factory) -> Path:
+    """A real exported CoGHP policy (H = 2, small networks, 3 updates) for controller and node tests."""
+    from coghp_core.export import export
+    from coghp_core.train import TrainSpec, train
+
+    out = tmp_path_factory.mktemp("policy")
+    small = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32, "num_subgoals": 2}
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", steps=3, dataset_dir=str(tiny_pointmaze),
+                          out=str(out / "run"), overrides=small, log_every=10, ckpt_every=10, threads=1),
+                show_progress=False)
+    return export(run, out / "policy")

@@ -1,7 +1,6 @@
 """Tests that pin the CoGHP method (paper §4, Appendix A; DESIGN.md §4), not just shapes."""
 import math
 
-import numpy as np
 import pytest
 import torch
 

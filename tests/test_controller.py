@@ -7,24 +7,17 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 
-from coghp_core.export import export
 from coghp_core.runtime import Policy
-from coghp_core.train import TrainSpec, train
 from coghp_ros.controller import Controller
 from coghp_ros.diagnostics import WAITING_FOR_GOAL, WAITING_FOR_OBSERVATION, Level
 from coghp_ros.messages import InvalidMessage
 
-ENV = "pointmaze-medium-navigate-v0"
 # Small networks and H = 2 (two subgoals): the behaviour under test does not depend on their size.
-SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32, "num_subgoals": 2}
 
 
 @pytest.fixture(scope="module")
-def policy_dir(tiny_pointmaze, tmp_path_factory):
-    out = tmp_path_factory.mktemp("policy")
-    run = train(TrainSpec(env_name=ENV, steps=3, dataset_dir=str(tiny_pointmaze), out=str(out / "run"),
-                          overrides=SMALL, log_every=10, ckpt_every=10, threads=1), show_progress=False)
-    return export(run, out / "policy")
+def policy_dir(tiny_policy_dir):
+    return tiny_policy_dir
 
 
 @pytest.fixture(scope="module")

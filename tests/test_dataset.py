@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from coghp_core.data import dataset
-from coghp_core.errors import ConfigError, DatasetError
+from coghp_core.errors import DatasetError
 
 NAV = "pointmaze-medium-navigate-v0"
 

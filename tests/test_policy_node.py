@@ -29,27 +29,21 @@ from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from coghp_core.export import export
 from coghp_core.runtime import Policy
-from coghp_core.train import TrainSpec, train
 from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS
 from coghp_ros.messages import subgoals_from_msg
 from coghp_ros.policy_node import GOAL_QOS, STREAM_QOS
 
 NODE = Path(sys.executable).with_name("policy_node")
 ENV = "pointmaze-medium-navigate-v0"
-SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32, "num_subgoals": 2}
 STATUS_NAME = "policy_node: policy"
 WAIT = 30.0  # upper bound for anything to happen; reached only when something is broken
 GOAL = np.array([20.0, 20.0], np.float32)
 
 
 @pytest.fixture(scope="module")
-def policy_dir(tiny_pointmaze, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("policy")
-    run = train(TrainSpec(env_name=ENV, steps=3, dataset_dir=str(tiny_pointmaze), out=str(out / "run"),
-                          overrides=SMALL, log_every=10, ckpt_every=10, threads=1), show_progress=False)
-    return export(run, out / "policy")
+def policy_dir(tiny_policy_dir):
+    return tiny_policy_dir
 
 
 @pytest.fixture(scope="module")

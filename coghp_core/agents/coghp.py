@@ -255,7 +255,7 @@ class CoGHPAgent:
         cfg = self.cfg
         adv_h, adv_l = self.advantages(b)
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
-        bsz, h = obs.shape[0], targets.shape[1]
+        h = targets.shape[1]
         with self.autocast():
             phi_grad = contextlib.nullcontext() if cfg.actor_grad_to_phi else torch.no_grad()
             with phi_grad:
