@@ -16,13 +16,8 @@ from coghp_ros.messages import InvalidMessage
 
 
 @pytest.fixture(scope="module")
-def policy_dir(tiny_policy_dir):
-    return tiny_policy_dir
-
-
-@pytest.fixture(scope="module")
-def policy(policy_dir) -> Policy:
-    return Policy.load(policy_dir, num_threads=1)
+def policy(tiny_policy_dir) -> Policy:
+    return Policy.load(tiny_policy_dir, num_threads=1)
 
 
 @pytest.fixture
@@ -48,8 +43,8 @@ def test_no_goal_no_action_and_waiting_for_goal(event):
     assert _values(report)["actions published"] == "0"
 
 
-def test_action_equals_runtime_bit_for_bit(event, policy_dir):
-    reference = Policy.load(policy_dir, num_threads=1)
+def test_action_equals_runtime_bit_for_bit(event, tiny_policy_dir):
+    reference = Policy.load(tiny_policy_dir, num_threads=1)
     event.set_goal(GOAL)
     for i in range(5):
         out = event.observe(_obs(i), now=float(i))

@@ -42,13 +42,8 @@ GOAL = np.array([20.0, 20.0], np.float32)
 
 
 @pytest.fixture(scope="module")
-def policy_dir(tiny_policy_dir):
-    return tiny_policy_dir
-
-
-@pytest.fixture(scope="module")
-def reference(policy_dir) -> Policy:
-    return Policy.load(policy_dir, num_threads=1)
+def reference(tiny_policy_dir) -> Policy:
+    return Policy.load(tiny_policy_dir, num_threads=1)
 
 
 @contextmanager
@@ -197,8 +192,8 @@ def _values(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
-def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, policy_dir, reference):
-    with policy_node(ros_env, f"policy_path:={policy_dir}", "frame_id:=world"):
+def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, tiny_policy_dir, reference):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "frame_id:=world"):
         client.prime(GOAL, observations(1, seed=99)[0], reference)
         for obs in observations(20):
             before_sub, before_mark = len(client.subgoals), len(client.markers)
@@ -230,8 +225,8 @@ def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, policy_
         assert float(values["inference p99 ms"]) >= float(values["inference p50 ms"]) > 0
 
 
-def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, policy_dir, reference):
-    with policy_node(ros_env, f"policy_path:={policy_dir}"):
+def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, tiny_policy_dir, reference):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
         client.connected()
         waiting = client.wait_status(lambda s: s.level == DiagnosticStatus.WARN, "a WARN status")
         assert waiting.message == "waiting for goal"
@@ -249,9 +244,9 @@ def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, policy_di
         np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, reference.goal_from_xy(x, y)).action)
 
 
-def test_set_enabled_and_reset(ros_env, client, policy_dir, reference):
+def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
     obs_a, obs_b, obs_c = observations(3, seed=1)
-    with policy_node(ros_env, f"policy_path:={policy_dir}"):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
         client.prime(GOAL, obs_a, reference)
         before = _values(client.wait_status(lambda s: True, "a status"))
         seen, acted = int(before["observations received"]), before["actions published"]
@@ -280,7 +275,7 @@ def test_set_enabled_and_reset(ros_env, client, policy_dir, reference):
         assert all(np.array_equal(a, reference.act(obs_c, goal).action) for a in client.actions[1:])
 
 
-def test_hostile_input_never_yields_a_bad_action(ros_env, client, policy_dir, reference):
+def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_dir, reference):
     rng = np.random.default_rng(7)
     bad_observations = [
         [], [1.0], [1.0, 2.0, 3.0], [0.0] * 100, [float("nan"), 1.0], [1.0, float("inf")],
@@ -289,7 +284,7 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, policy_dir, re
     bad_goals = [[], [1.0, 2.0, 3.0], [float("nan"), 0.0], [0.0, float("inf")], [1e20, 1e20]]
     bad_poses = [pose_msg(float("nan"), 0.0), pose_msg(0.0, float("inf")), pose_msg(1.0, 2.0, frame="odom")]
     good = observations(250, seed=3)
-    with policy_node(ros_env, f"policy_path:={policy_dir}") as proc:
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}") as proc:
         client.prime(GOAL, good[0], reference)
         baseline = _values(client.wait_status(lambda st: True, "a status before the attack"))
         first_status = len(client.status)
@@ -330,9 +325,9 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, policy_dir, re
             assert int(values[key]) - int(baseline[key]) == len(good)
 
 
-def test_timer_mode_repeats_the_newest_observation(ros_env, client, policy_dir, reference):
+def test_timer_mode_repeats_the_newest_observation(ros_env, client, tiny_policy_dir, reference):
     obs = observations(1, seed=5)[0]
-    with policy_node(ros_env, f"policy_path:={policy_dir}", "control_mode:=timer", "rate_hz:=50.0",
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "control_mode:=timer", "rate_hz:=50.0",
                      "observation_timeout:=0.0"):
         client.connected()
         client.goal_pub.publish(vec_msg(GOAL))
@@ -344,9 +339,9 @@ def test_timer_mode_repeats_the_newest_observation(ros_env, client, policy_dir, 
         assert all(np.array_equal(a, want) for a in client.actions)
 
 
-def test_lifecycle_without_autostart(ros_env, client, policy_dir, reference):
+def test_lifecycle_without_autostart(ros_env, client, tiny_policy_dir, reference):
     obs = observations(1, seed=6)[0]
-    with policy_node(ros_env, f"policy_path:={policy_dir}", "autostart:=false"):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "autostart:=false"):
         assert client.lifecycle_cli.wait_for_service(timeout_sec=WAIT)
         status = client.wait_status(lambda s: True, "a status while unconfigured")
         assert (status.level, status.message) == (DiagnosticStatus.WARN, "unconfigured: no policy loaded")
@@ -400,11 +395,11 @@ def test_bad_policy_path_exits_with_one_clear_line(ros_env, tmp_path, make, expe
     assert "Traceback" not in lines[0]
 
 
-def test_truncated_weights_exit_with_one_clear_line(ros_env, tmp_path, policy_dir):
+def test_truncated_weights_exit_with_one_clear_line(ros_env, tmp_path, tiny_policy_dir):
     broken = tmp_path / "policy"
     broken.mkdir()
-    (broken / "policy.json").write_text((policy_dir / "policy.json").read_text())
-    (broken / "weights.safetensors").write_bytes((policy_dir / "weights.safetensors").read_bytes()[:1000])
+    (broken / "policy.json").write_text((tiny_policy_dir / "policy.json").read_text())
+    (broken / "weights.safetensors").write_bytes((tiny_policy_dir / "weights.safetensors").read_bytes()[:1000])
     code, lines = _start_failure(ros_env, f"policy_path:={broken}")
     assert code != 0 and len(lines) == 1, lines
     assert "corrupt or truncated" in lines[0]
@@ -422,10 +417,10 @@ def _rrd_values(path: Path, entity: str, column: str) -> list:
     return [v for _, v in sorted(rows, key=lambda sv: sv[0])]
 
 
-def test_rerun_save_records_position_goal_and_chain(ros_env, client, policy_dir, reference, tmp_path):
+def test_rerun_save_records_position_goal_and_chain(ros_env, client, tiny_policy_dir, reference, tmp_path):
     rrd = tmp_path / "rec" / "policy.rrd"
     obs_list = observations(4, seed=8)
-    with policy_node(ros_env, f"policy_path:={policy_dir}", "rerun_mode:=save", f"rerun_path:={rrd}"):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "rerun_mode:=save", f"rerun_path:={rrd}"):
         client.prime(GOAL, obs_list[0], reference)
         for obs in obs_list:
             client.ping_obs(obs)
@@ -442,7 +437,7 @@ def test_rerun_save_records_position_goal_and_chain(ros_env, client, policy_dir,
     assert "reset: goal cleared" in _rrd_values(rrd, "/events", "TextLog:text")[-1]
 
 
-def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, policy_dir):
-    code, lines = _start_failure(ros_env, f"policy_path:={policy_dir}", "rerun_mode:=bogus")
+def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, tiny_policy_dir):
+    code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "rerun_mode:=bogus")
     assert code != 0 and len(lines) == 1, lines
     assert "rerun_mode 'bogus' is not one of: off, save, spawn, connect" in lines[0]

@@ -113,13 +113,17 @@ def test_cli_train_eval_export_and_runtime_agree(tiny_pointmaze, tmp_path, capsy
     np.testing.assert_array_equal(policy.goal_from_xy(3.0, 4.0), [3.0, 4.0])
 
 
-def test_bf16_trained_run_acts_in_fp32_exactly_like_its_exported_runtime(tiny_pointmaze, tmp_path):
-    run = train(spec(tiny_pointmaze, tmp_path / "r", 3, precision="bf16", num_subgoals=2), show_progress=False)
-    policy = Policy.load(export(run, tmp_path / "p"))
+def exported_and_reference(run, out):
+    """(the exported runtime's Policy, its output, the checkpointed agent's output) on one fixed input."""
+    policy = Policy.load(export(run, out))
     agent = build_agent(load_checkpoint(run), with_optimizers=False)
     obs, goal = np.array([1.0, 2.0], np.float32), np.array([15.0, 9.0], np.float32)
-    ref = agent.act(torch.from_numpy(obs[None]), torch.from_numpy(goal[None]))
-    got = policy.act(obs, goal)
+    return policy, policy.act(obs, goal), agent.act(torch.from_numpy(obs[None]), torch.from_numpy(goal[None]))
+
+
+def test_bf16_trained_run_acts_in_fp32_exactly_like_its_exported_runtime(tiny_pointmaze, tmp_path):
+    run = train(spec(tiny_pointmaze, tmp_path / "r", 3, precision="bf16", num_subgoals=2), show_progress=False)
+    _, got, ref = exported_and_reference(run, tmp_path / "p")
     np.testing.assert_allclose(got.action, ref["actions"][0].numpy(), atol=1e-6)
     np.testing.assert_allclose(got.latents, ref["latents"][0].numpy(), atol=1e-5)
 
@@ -129,11 +133,7 @@ def test_baselines_export_and_act_through_the_same_runtime(agent, tiny_pointmaze
     small = {"batch_size": 32}  # default widths: each baseline names its own network fields
     run = train(TrainSpec(env_name=ENV, agent=agent, steps=2, dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "r"),
                           overrides=small, log_every=1, ckpt_every=2, threads=1), show_progress=False)
-    policy = Policy.load(export(run, tmp_path / "p"))
-    ref_agent = build_agent(load_checkpoint(run), with_optimizers=False)
-    obs, goal = np.array([1.0, 2.0], np.float32), np.array([15.0, 9.0], np.float32)
-    ref = ref_agent.act(torch.from_numpy(obs[None]), torch.from_numpy(goal[None]))
-    got = policy.act(obs, goal)
+    policy, got, ref = exported_and_reference(run, tmp_path / "p")
     np.testing.assert_allclose(got.action, ref["actions"][0].numpy(), atol=1e-6)
     assert policy.num_subgoals == (1 if agent == "hiql" else 0) == got.subgoals.shape[0]
     assert json.loads((tmp_path / "p" / "policy.json").read_text())["agent"] == agent
