@@ -7,6 +7,7 @@ single-threaded by default so that a controller's latency is predictable.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,7 +44,8 @@ class PolicyMeta:
 @dataclass(frozen=True)
 class PolicyOutput:
     action: np.ndarray  # (action_dim,) float32, clipped to the action bounds
-    subgoals: np.ndarray  # (H, obs_dim) decoded subgoal states, far -> near (row 0 = z_H)
+    subgoals: np.ndarray | None  # (H, obs_dim) decoded subgoal states, far -> near (row 0 = z_H);
+    # None when `Policy.act(..., decode_subgoals=False)` skipped the decoder
     latents: np.ndarray  # (H, feature_dim), far -> near
 
 
@@ -78,6 +80,156 @@ class _CoGHPActor:
         return action, latents, self.decoder(latents)
 
 
+# ---- the batch-1 fast path ------------------------------------------------------------------------
+#
+# At batch 1 a CoGHP action is ~25 small matmuls and ~60 other operators, so the eager modules
+# spend much of their time in per-operator and Python module overhead. `_FastCoGHPActor` takes the
+# same weights as plain tensors once and runs a functional forward with fewer operators, using the
+# same kernels in the same layouts (addmm, the in-place GELU kernel, layer_norm), so its results
+# are bitwise those of the eager modules and of `CoGHPAgent.act` at batch 1 (tests/test_runtime_fast.py):
+# - no nn.Module calls, activations in place, the input in one preallocated buffer, the tokens
+#   built once and the subgoal slots filled in place, the mixer's token MLP without copies;
+# - the subgoal decoder can be skipped (`Policy.act(..., decode_subgoals=False)`).
+# The matmuls keep eager mode's layouts (weights as transposed views, the causal mixer as a
+# (T, T) @ (1, T, F) matmul), because another layout takes another BLAS path and rounds
+# differently. Tried and dropped for that reason: stacking phi and e_o into one batched matmul
+# (7 % faster, bitwise equal at width 512 but not at width 32), folding LayerNorm affines or the
+# causal matrix into the next weights and computing GELU from erf (exact in real arithmetic,
+# but actions moved by up to 2e-6 through cancellation in the 512-term sums).
+
+
+@dataclass
+class _Dense:
+    wt: torch.Tensor  # (in, out): a transposed view of the (out, in) weight, as nn.Linear uses it
+    b: torch.Tensor  # (out,)
+    gelu: str | None  # activation after the matmul: "tanh", "none" (erf) or None
+    ln: tuple[torch.Tensor, torch.Tensor, float] | None  # LayerNorm (weight, bias, eps) after it
+
+
+def _compile_mlp(mlp: MLP) -> list[_Dense]:
+    """An OGBench-style MLP (Linear [-> GELU [-> LayerNorm]])* as `_Dense` layers."""
+    layers: list[_Dense] = []
+    for m in mlp.net:
+        if isinstance(m, nn.Linear):
+            # A transposed view, as nn.Linear passes it: a contiguous copy would take another BLAS
+            # path with another summation order.
+            layers.append(_Dense(m.weight.detach().clone().T, m.bias.detach().clone(), None, None))
+        elif isinstance(m, nn.GELU) and layers[-1].gelu is None:
+            layers[-1].gelu = m.approximate
+        elif isinstance(m, nn.LayerNorm) and layers[-1].gelu is not None and layers[-1].ln is None:
+            layers[-1].ln = (m.weight.detach().clone(), m.bias.detach().clone(), m.eps)
+        else:
+            raise TypeError(f"unexpected module {type(m).__name__} in an MLP")
+    return layers
+
+
+def _run_mlp(x: torch.Tensor, layers: list[_Dense]) -> torch.Tensor:
+    ln = torch.nn.functional.layer_norm
+    for L in layers:
+        x = torch.addmm(L.b, x, L.wt)
+        if L.gelu is not None:
+            torch.ops.aten.gelu_(x, approximate=L.gelu)  # in place, the same kernel as nn.GELU
+        if L.ln is not None:
+            x = ln(x, L.ln[0].shape, *L.ln)
+    return x
+
+
+def _length_normalize(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """`nets.mlp.length_normalize`, in place."""
+    n = torch.linalg.vector_norm(x, dim=-1, keepdim=True).add_(eps)
+    return x.div_(n).mul_(math.sqrt(x.shape[-1]))
+
+
+@dataclass
+class _MixerBlockW:
+    ln1: tuple[torch.Tensor, torch.Tensor, float] | None
+    w1: torch.Tensor  # (token_hidden, T)
+    b1: torch.Tensor  # (token_hidden,)
+    gelu1: str
+    w2: torch.Tensor  # (T, token_hidden)
+    b2: torch.Tensor  # (T,)
+    m: torch.Tensor | None  # the causal mixer matrix (T, T); None = identity
+    ln2: tuple[torch.Tensor, torch.Tensor, float] | None
+    c1: list[_Dense]  # channel MLP
+
+
+def _compile_mixer(block) -> _MixerBlockW:
+    def ln(m):
+        return None if isinstance(m, nn.Identity) else (m.weight.detach().clone(), m.bias.detach().clone(), m.eps)
+
+    lin1, gelu, lin2 = list(block.token_mlp)
+    m = block.causal.matrix()
+    ch = [_Dense(lin.weight.detach().clone().T, lin.bias.detach().clone(), None, None)
+          for lin in (block.channel_mlp[0], block.channel_mlp[2])]
+    ch[0].gelu = block.channel_mlp[1].approximate
+    return _MixerBlockW(ln(block.norm1), lin1.weight.detach().clone(), lin1.bias.detach().clone(),
+                        gelu.approximate, lin2.weight.detach().clone(), lin2.bias.detach().clone(),
+                        None if m is None else m.detach().clone(), ln(block.norm2), ch)
+
+
+def _run_mixer(x: torch.Tensor, blocks: list[_MixerBlockW]) -> torch.Tensor:
+    """`MixerBackbone` on one sample's tokens x: (T, F) (not modified), with the same matmul
+    layouts as the eager block (so the same BLAS calls and the same rounding)."""
+    ln, linear = torch.nn.functional.layer_norm, torch.nn.functional.linear
+    for blk in blocks:
+        y = ln(x, x.shape[-1:], blk.ln1[0], blk.ln1[1], blk.ln1[2]) if blk.ln1 else x
+        h = linear(y.T, blk.w1, blk.b1)  # the token MLP on y^T: (F, token_hidden)
+        torch.ops.aten.gelu_(h, approximate=blk.gelu1)
+        y = linear(h, blk.w2, blk.b2).T  # (T, F)
+        x = x + (y if blk.m is None else torch.matmul(blk.m, y[None])[0])  # eager: (T, T) @ (1, T, F)
+        y = ln(x, x.shape[-1:], blk.ln2[0], blk.ln2[1], blk.ln2[2]) if blk.ln2 else x
+        x = x + _run_mlp(y, blk.c1)
+    return x
+
+
+class _FastCoGHPActor:
+    """The batch-1 acting path of `_CoGHPActor` as a flat functional forward (same results to rounding)."""
+
+    def __init__(self, slow: "_CoGHPActor"):
+        cfg, pol = slow.cfg, slow.policy
+        if cfg.backbone != "mixer":
+            raise TypeError("the fast path supports the mixer backbone only")
+        self.cfg, self.h = cfg, cfg.num_subgoals
+        self.state_encoder = _compile_mlp(pol.state_encoder.mlp)
+        self.separate = cfg.goal_encoding == "separate"
+        self.goal_rep = None if self.separate else _compile_mlp(slow.phi.goal_rep.mlp)
+        self.blocks = [_compile_mixer(b) for b in pol.backbone.blocks]
+        self.init_tokens = pol.init_tokens.detach().clone()
+        self.subgoal_head = _compile_mlp(pol.subgoal_head.net)
+        self.action_head = _compile_mlp(pol.action_head.net)
+        self.decoder = _compile_mlp(slow.decoder)
+        self.obs_dim = slow.decoder.out_dim
+
+    def __call__(self, obs: torch.Tensor, goal: torch.Tensor, temperature: float, gen: torch.Generator,
+                 decode: bool = True):
+        """obs, goal: (1, D). Returns action (1, A), latents (1, H, F) far->near, subgoals (1, H, D) or None."""
+        return self.run(torch.cat([obs, goal], dim=1), temperature, gen, decode)
+
+    def run(self, obs_goal: torch.Tensor, temperature: float, gen: torch.Generator, decode: bool = True):
+        """The same, from one (1, 2 D) buffer [s, g]."""
+        h, d = self.h, self.obs_dim
+        obs = obs_goal[:, :d]
+        e_o = _length_normalize(_run_mlp(obs, self.state_encoder))
+        e_g = _length_normalize(_run_mlp(obs_goal[:, d:], self.state_encoder) if self.separate
+                                else _run_mlp(obs_goal, self.goal_rep))
+        e = torch.cat([e_o, e_g])
+        tokens = torch.cat([e, self.init_tokens])  # (H + 3, F): e_o, e_g, slots in generation order, action slot
+        for j in range(h):
+            z = _run_mlp(_run_mixer(tokens, self.blocks)[2 + j:3 + j], self.subgoal_head)
+            if temperature > 0:
+                z = z + temperature * torch.randn(z.shape, generator=gen, dtype=z.dtype)
+            tokens[2 + j] = z[0]
+        action = _run_mlp(_run_mixer(tokens, self.blocks)[2 + h:3 + h], self.action_head)
+        if temperature > 0:
+            action = action + temperature * torch.randn(action.shape, generator=gen, dtype=action.dtype)
+        latents = tokens[2:2 + h]  # generation order
+        if self.cfg.generation_order != "reverse":
+            latents = latents.flip(0)
+        subgoals = _run_mlp(latents, self.decoder)[None] if decode and h else (
+            latents.new_zeros(1, 0, self.obs_dim) if decode else None)
+        return action, latents[None], subgoals
+
+
 class _AgentActor:
     """Any other registered agent (the baselines), rebuilt whole and acting through its own `act`."""
 
@@ -94,7 +246,8 @@ class _AgentActor:
 
 
 class Policy:
-    def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int = 1):
+    def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int = 1,
+                 fast: bool = True, exact: bool = True):
         if num_threads > 0:
             torch.set_num_threads(num_threads)
         self.meta, self._actor = meta, actor
@@ -105,15 +258,32 @@ class Policy:
             except RuntimeError as exc:
                 raise CheckpointError(f"policy weights do not match policy.json ({str(exc).splitlines()[0][:160]})") from None
             module.eval()
-        self._obs = torch.zeros(1, meta.obs_dim)
-        self._goal = torch.zeros(1, meta.goal_dim)
+        # CoGHP acts through the flattened batch-1 forward unless asked not to (or its backbone has none).
+        self._fast = None
+        if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer":
+            with torch.no_grad():
+                self._fast = _FastCoGHPActor(actor)
+        self._exact = exact
+        # One (1, obs_dim + goal_dim) input buffer; obs and goal are views of it.
+        self._obs_goal = torch.zeros(1, meta.obs_dim + meta.goal_dim)
+        self._obs, self._goal = self._obs_goal[:, :meta.obs_dim], self._obs_goal[:, meta.obs_dim:]
+        self._obs_np, self._goal_np = self._obs.numpy(), self._goal.numpy()  # views: numpy writes are cheaper
         self._low = np.asarray(meta.action_low, dtype=np.float32)
         self._high = np.asarray(meta.action_high, dtype=np.float32)
         self._gen = torch.Generator()
 
     @classmethod
-    def load(cls, path: str | Path, num_threads: int = 1) -> "Policy":
-        """Load an exported policy directory; every failure is a one-line CheckpointError."""
+    def load(cls, path: str | Path, num_threads: int = 1, fast: bool = True, exact: bool = True) -> "Policy":
+        """Load an exported policy directory; every failure is a one-line CheckpointError.
+
+        CoGHP policies act through a flattened batch-1 forward that gives the same numbers as the
+        eager modules (and as `CoGHPAgent.act`); `fast=False` uses the eager modules instead.
+        `exact=False` (CoGHP, erf-GELU policies only) swaps oneDNN's erf-GELU kernel, which costs
+        about 7 us of fixed overhead per call, for ATen's vectorised one during `act`: about
+        0.2 ms less per action for the shipped pointmaze policy, but the two kernels round
+        differently (actions moved by up to 4e-6 there). It toggles torch's global oneDNN flag
+        for the duration of the call, so do not run other torch work on other threads meanwhile.
+        """
         from safetensors import SafetensorError
         from safetensors.torch import load_file
 
@@ -146,7 +316,7 @@ class Policy:
                      else _AgentActor(meta, agent_name, raw["config"]))
         except CoGHPError as exc:
             raise CheckpointError(f"{meta_path}: {exc}") from None
-        return cls(meta, actor, state, num_threads)
+        return cls(meta, actor, state, num_threads, fast, exact)
 
     @property
     def obs_dim(self) -> int:
@@ -169,12 +339,28 @@ class Policy:
 
     @torch.inference_mode()
     def act(self, observation: np.ndarray, goal: np.ndarray, temperature: float = 0.0,
-            rng: np.random.Generator | None = None) -> PolicyOutput:
-        """One control step. Inputs are assumed validated (finite, right length) by the caller."""
-        self._obs[0] = torch.from_numpy(np.asarray(observation, dtype=np.float32))
-        self._goal[0] = torch.from_numpy(np.asarray(goal, dtype=np.float32))
+            rng: np.random.Generator | None = None, decode_subgoals: bool = True) -> PolicyOutput:
+        """One control step. Inputs are assumed validated (finite, right length) by the caller.
+
+        `decode_subgoals=False` skips the subgoal decoder (the output's `subgoals` is then None);
+        the action and latents are the same either way.
+        """
+        self._obs_np[0] = observation
+        self._goal_np[0] = goal
         if temperature > 0 and rng is not None:
             self._gen.manual_seed(int(rng.integers(2**63 - 1)))
-        action, latents, subgoals = self._actor(self._obs, self._goal, temperature, self._gen)
+        if self._fast is not None:
+            if self._exact:
+                action, latents, subgoals = self._fast.run(self._obs_goal, temperature, self._gen, decode_subgoals)
+            else:
+                was = torch._C._get_mkldnn_enabled()
+                torch._C._set_mkldnn_enabled(False)  # ATen's erf-GELU kernel instead of oneDNN's
+                try:
+                    action, latents, subgoals = self._fast.run(self._obs_goal, temperature, self._gen, decode_subgoals)
+                finally:
+                    torch._C._set_mkldnn_enabled(was)
+        else:
+            action, latents, subgoals = self._actor(self._obs, self._goal, temperature, self._gen)
         act = np.clip(action[0].numpy(), self._low, self._high).astype(np.float32)
-        return PolicyOutput(action=act, subgoals=subgoals[0].numpy().copy(), latents=latents[0].numpy().copy())
+        sub = subgoals[0].numpy().copy() if decode_subgoals else None
+        return PolicyOutput(action=act, subgoals=sub, latents=latents[0].numpy().copy())
