@@ -4,7 +4,9 @@ Reference unit: one fp32 eager forward+backward of a 3x512 GELU LayerNorm MLP at
 Measured in one process: that unit, the CoGHP update (pointmaze preset H=1 f=32, and the
 antmaze-giant preset H=2 f=128) in fp32 eager, bf16 autocast and (optionally) torch.compile;
 updates/s, cost in reference units and peak memory; evaluation episodes/s batched vs one at a
-time; runtime (exported policy) inference latency p50/p99 on one thread.
+time; runtime (exported policy) inference latency p50/p99 on one thread (the shipped pointmaze
+policy when present), for the fast path, without the decoder, with exact=False, and the eager
+modules, plus the time of its matmuls alone (the weight-streaming floor).
 
     .venv/bin/python benchmarks/train_throughput.py --threads 2 --out benchmarks/results/train_throughput.md
 """
@@ -89,30 +91,69 @@ def eval_speed(episodes: int) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def runtime_latency(samples: int) -> tuple[float, float]:
-    from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME, acting_state
+SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "policies" / "pointmaze-medium-navigate"
+
+
+def _random_policy_dir(d: str) -> str:
     from coghp_core.checkpoint import write_json
-    from coghp_core.runtime import Policy
+    from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME, acting_state
     from safetensors.torch import save_file
 
     agent = CoGHPAgent(2, 2, CoGHPConfig())
+    save_file(acting_state(agent), str(Path(d) / WEIGHTS_NAME))
+    write_json(Path(d) / META_NAME, {
+        "format_version": POLICY_FORMAT_VERSION, "env_name": "pointmaze-medium-navigate-v0", "obs_dim": 2,
+        "goal_dim": 2, "action_dim": 2, "num_subgoals": 1, "subgoal_steps": 25, "feature_dim": 32,
+        "action_low": [-1, -1], "action_high": [1, 1], "goal_template": [0.0, 0.0], "xy_indices": [0, 1],
+        "config": agent.cfg.to_dict()})
+    return d
+
+
+def _matmul_floor(policy) -> float:
+    """Seconds per action of the fast path's matmuls alone (its weights streamed from cache/memory)."""
+    f = policy._fast
+    seq = f.state_encoder + (f.goal_rep or f.state_encoder) + f.subgoal_head * f.h + f.action_head + f.decoder
+    xs = [torch.zeros(1, L.wt.shape[0]) for L in seq]
+
+    def run():
+        for L, x in zip(seq, xs):
+            torch.addmm(L.b, x, L.wt)
+
+    with torch.inference_mode():
+        return timed(run, 2000, warmup=200)
+
+
+def runtime_latency(samples: int, path: str | None = None) -> dict[str, tuple[float, float]]:
+    """p50/p99 wall-clock ms per `Policy.act` for the exported policy at `path` (default: the shipped
+    pointmaze policy, else a random one): the default fast path, without the decoder, with
+    `exact=False`, and the eager modules; interleaved in rounds so load affects all alike."""
+    from coghp_core.runtime import Policy
+
     with tempfile.TemporaryDirectory() as d:
-        save_file(acting_state(agent), str(Path(d) / WEIGHTS_NAME))
-        write_json(Path(d) / META_NAME, {
-            "format_version": POLICY_FORMAT_VERSION, "env_name": "pointmaze-medium-navigate-v0", "obs_dim": 2,
-            "goal_dim": 2, "action_dim": 2, "num_subgoals": 1, "subgoal_steps": 25, "feature_dim": 32,
-            "action_low": [-1, -1], "action_high": [1, 1], "goal_template": [0.0, 0.0], "xy_indices": [0, 1],
-            "config": agent.cfg.to_dict()})
-        policy = Policy.load(d, num_threads=1)
-    obs, goal = np.zeros(2, np.float32), np.ones(2, np.float32)
-    for _ in range(200):
-        policy.act(obs, goal)
-    lat = []
-    for _ in range(samples):
-        t = time.perf_counter()
-        policy.act(obs, goal)
-        lat.append(time.perf_counter() - t)
-    return float(np.percentile(lat, 50) * 1e3), float(np.percentile(lat, 99) * 1e3)
+        src = path or (str(SHIPPED_POLICY) if SHIPPED_POLICY.exists() else _random_policy_dir(d))
+        cases = {"fast (default)": (Policy.load(src, num_threads=1), True),
+                 "fast, decode_subgoals=False": (Policy.load(src, num_threads=1), False),
+                 "fast, exact=False": (Policy.load(src, num_threads=1, exact=False), True),
+                 "eager modules (fast=False)": (Policy.load(src, num_threads=1, fast=False), True)}
+    p0 = cases["fast (default)"][0]
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 20, (64, p0.obs_dim)).astype(np.float32)
+    goal = np.asarray(p0.meta.goal_template, np.float32)
+    lat: dict[str, list[float]] = {k: [] for k in cases}
+    for k, (pol, dec) in cases.items():
+        for i in range(200):
+            pol.act(obs[i % 64], goal, decode_subgoals=dec)
+    rounds = 10
+    for _ in range(rounds):
+        for k, (pol, dec) in cases.items():
+            for i in range(samples // rounds):
+                t = time.perf_counter()
+                pol.act(obs[i % 64], goal, decode_subgoals=dec)
+                lat[k].append(time.perf_counter() - t)
+    out = {k: (float(np.percentile(v, 50) * 1e3), float(np.percentile(v, 99) * 1e3)) for k, v in lat.items()}
+    out["matmuls alone (floor)"] = (_matmul_floor(p0) * 1e3, float("nan"))
+    out["_policy"] = src  # type: ignore[assignment]
+    return out
 
 
 POINTMAZE = dict(feature_dim=32, num_subgoals=1, subgoal_steps=25, subgoal_weight=0.04)
@@ -125,33 +166,46 @@ def main() -> None:
     p.add_argument("--iters", type=int, default=20)
     p.add_argument("--device", default="cpu")
     p.add_argument("--compile", action="store_true", help="also time torch.compile (minutes of compilation)")
-    p.add_argument("--eval-episodes", type=int, default=20)
+    p.add_argument("--eval-episodes", type=int, default=50, help="per task (the evaluation protocol uses 50)")
+    p.add_argument("--latency-samples", type=int, default=4000)
+    p.add_argument("--gelu-variants", action="store_true",
+                   help="also time the pointmaze update with the exact erf GELU (gelu=none)")
+    p.add_argument("--skip", default="", help="comma-separated sections to skip: updates, eval, latency")
     p.add_argument("--out", help="write the markdown table here")
     args = p.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
     torch.set_num_threads(args.threads)
     ref = reference_unit(args.iters)
     rows = []
     for name, preset, obs_dim, act_dim in (("pointmaze (H=1, f=32)", POINTMAZE, 2, 2),
                                           ("antmaze-giant (H=2, f=128)", ANTMAZE_GIANT, 29, 8)):
-        modes = [("fp32", False), ("bf16", False)] + ([("bf16", True)] if args.compile else [])
-        for precision, comp in modes:
-            sec, first = coghp_update(preset, obs_dim, act_dim, precision, comp, args.iters, args.device)
-            label = precision + (" + compile" if comp else " eager")
+        if "updates" in skip:
+            break
+        modes = [("fp32", False, None), ("bf16", False, None)] + ([("bf16", True, None)] if args.compile else [])
+        if args.gelu_variants and preset is POINTMAZE:
+            modes += [("fp32", False, "none"), ("bf16", False, "none")]
+        for precision, comp, gelu in modes:
+            sec, first = coghp_update(dict(preset, gelu=gelu) if gelu else preset, obs_dim, act_dim, precision, comp,
+                                      args.iters, args.device)
+            label = precision + (" + compile" if comp else " eager") + (f", gelu={gelu}" if gelu else "")
             rows.append((name, label, 1 / sec, sec / ref, first))
             print(f"{name:28s} {label:16s} {1 / sec:7.1f} updates/s  {sec / ref:5.1f} ref units  (first call {first:.1f} s)",
                   flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    batched, single = eval_speed(args.eval_episodes)
-    p50, p99 = runtime_latency(2000)
+    batched, single = eval_speed(args.eval_episodes) if "eval" not in skip else (float("nan"), float("nan"))
+    lat = runtime_latency(args.latency_samples) if "latency" not in skip else {"_policy": "-"}
+    policy_path = lat.pop("_policy")
     lines = [f"Machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
              f"torch {torch.__version__}, device {args.device}",
              f"Reference unit (fp32 3x512 MLP fwd+bwd, batch 256): {ref * 1e3:.2f} ms", "",
              "| update | mode | updates/s | cost (ref units) | first call (s) |", "| --- | --- | --- | --- | --- |"]
     lines += [f"| {n} | {m} | {u:.1f} | {c:.1f} | {f:.1f} |" for n, m, u, c, f in rows]
     lines += ["", f"Peak resident memory of the process: {peak_mb:.0f} MB", "",
-              f"Evaluation, {args.eval_episodes} pointmaze episodes of task 1: batched {batched:.2f} episodes/s, "
-              f"one at a time {single:.2f} episodes/s ({batched / single:.1f}x)",
-              f"Runtime inference (exported pointmaze policy, 1 thread): p50 {p50:.3f} ms, p99 {p99:.3f} ms"]
+              f"Evaluation, {args.eval_episodes} pointmaze episodes of task 1 (random-init CoGHP, 1000-step episodes): "
+              f"batched {batched:.2f} episodes/s, one at a time {single:.2f} episodes/s ({batched / single:.1f}x)", "",
+              f"Runtime inference, `Policy.act` on 1 thread, policy {Path(str(policy_path)).name} (ms per action):", "",
+              "| path | p50 | p99 |", "| --- | --- | --- |"]
+    lines += [f"| {k} | {a:.3f} | {'-' if b != b else f'{b:.3f}'} |" for k, (a, b) in lat.items()]
     text = "\n".join(lines)
     print(text)
     if args.out:

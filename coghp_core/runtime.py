@@ -87,6 +87,7 @@ class _CoGHPActor:
 # same weights as plain tensors once and runs a functional forward with fewer operators, using the
 # same kernels in the same layouts (addmm, the in-place GELU kernel, layer_norm), so its results
 # are bitwise those of the eager modules and of `CoGHPAgent.act` at batch 1 (tests/test_runtime_fast.py):
+# - e_o(s) and phi([s; g]) (or e_o(g)) share one GELU call per layer (elementwise, so exact);
 # - no nn.Module calls, activations in place, the input in one preallocated buffer, the tokens
 #   built once and the subgoal slots filled in place, the mixer's token MLP without copies;
 # - the subgoal decoder can be skipped (`Policy.act(..., decode_subgoals=False)`).
@@ -132,6 +133,28 @@ def _run_mlp(x: torch.Tensor, layers: list[_Dense]) -> torch.Tensor:
         if L.ln is not None:
             x = ln(x, L.ln[0].shape, *L.ln)
     return x
+
+
+def _run_mlp_pair(xa: torch.Tensor, xb: torch.Tensor, la: list[_Dense], lb: list[_Dense]) -> torch.Tensor:
+    """Two same-shaped MLPs on one row each, returned stacked (2, out): each matmul separately (its
+    own BLAS call, as eager), but one GELU call for both rows, which is elementwise and so gives the
+    same numbers while paying oneDNN's per-call overhead once."""
+    ln = torch.nn.functional.layer_norm
+    for A, B in zip(la, lb, strict=True):
+        out = torch.empty(2, A.wt.shape[1])
+        torch.addmm(A.b, xa, A.wt, out=out[0:1])
+        torch.addmm(B.b, xb, B.wt, out=out[1:2])
+        if A.gelu is not None:
+            torch.ops.aten.gelu_(out, approximate=A.gelu)
+        xa, xb = out[0:1], out[1:2]
+        if A.ln is not None:
+            xa, xb = ln(xa, A.ln[0].shape, *A.ln), ln(xb, B.ln[0].shape, *B.ln)
+    return out if A.ln is None else torch.cat([xa, xb])
+
+
+def _pairable(la: list[_Dense], lb: list[_Dense]) -> bool:
+    return len(la) == len(lb) and all(A.wt.shape[1] == B.wt.shape[1] and A.gelu == B.gelu
+                                      and (A.ln is None) == (B.ln is None) for A, B in zip(la, lb))
 
 
 def _length_normalize(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
@@ -193,6 +216,7 @@ class _FastCoGHPActor:
         self.state_encoder = _compile_mlp(pol.state_encoder.mlp)
         self.separate = cfg.goal_encoding == "separate"
         self.goal_rep = None if self.separate else _compile_mlp(slow.phi.goal_rep.mlp)
+        self.pair = _pairable(self.state_encoder, self.state_encoder if self.separate else self.goal_rep)
         self.blocks = [_compile_mixer(b) for b in pol.backbone.blocks]
         self.init_tokens = pol.init_tokens.detach().clone()
         self.subgoal_head = _compile_mlp(pol.subgoal_head.net)
@@ -209,10 +233,11 @@ class _FastCoGHPActor:
         """The same, from one (1, 2 D) buffer [s, g]."""
         h, d = self.h, self.obs_dim
         obs = obs_goal[:, :d]
-        e_o = _length_normalize(_run_mlp(obs, self.state_encoder))
-        e_g = _length_normalize(_run_mlp(obs_goal[:, d:], self.state_encoder) if self.separate
-                                else _run_mlp(obs_goal, self.goal_rep))
-        e = torch.cat([e_o, e_g])
+        second, x2 = (self.state_encoder, obs_goal[:, d:]) if self.separate else (self.goal_rep, obs_goal)
+        if self.pair:  # e_o and e_g together, (2, F)
+            e = _length_normalize(_run_mlp_pair(obs, x2, self.state_encoder, second))
+        else:
+            e = torch.cat([_length_normalize(_run_mlp(obs, self.state_encoder)), _length_normalize(_run_mlp(x2, second))])
         tokens = torch.cat([e, self.init_tokens])  # (H + 3, F): e_o, e_g, slots in generation order, action slot
         for j in range(h):
             z = _run_mlp(_run_mixer(tokens, self.blocks)[2 + j:3 + j], self.subgoal_head)
