@@ -197,3 +197,21 @@ def test_subgoal_noise_act_fn_matches_act_at_zero_and_perturbs_the_chain():
         noisy = bench.noisy_subgoal_act_fn(agent, 1.0, seed=3)(obs, goals)["actions"]
         assert not np.allclose(noisy, want)
         assert np.abs(noisy).max() <= 1.0
+
+
+def test_precision_suite_differs_only_in_precision_and_passes_it_to_train(tmp_path):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "suites" / "precision-pointmaze-medium.toml"
+    suite = bench.load_suite(path)
+    fp32, bf16 = suite.methods
+    assert (fp32.agent, fp32.preset) == (bf16.agent, bf16.preset) == ("coghp", "paper")
+    assert fp32.overrides == {"precision": "fp32"} and bf16.overrides == {"precision": "bf16"}
+    assert suite.threads == 1
+    for method, value in ((fp32, '"fp32"'), (bf16, '"bf16"')):
+        cell = bench.Cell(suite.envs[0], method, 0, suite)
+        train_cmd, eval_cmd = bench.cell_commands(cell, tmp_path)
+        assert f"precision={value}" in train_cmd and "--threads" in train_cmd
+        # both precisions are evaluated on the same episodes: the same seed and count
+        assert eval_cmd[eval_cmd.index("--seed") + 1] == "0"
+        assert eval_cmd[eval_cmd.index("--episodes") + 1] == str(suite.eval_episodes)
