@@ -40,7 +40,8 @@ def timed(fn, iters: int, warmup: int = 3) -> float:
     return statistics.median(times)
 
 
-def reference_unit(iters: int) -> float:
+def reference_step():
+    """One call = one reference unit: fp32 eager forward+backward of a 3x512 MLP at batch 256."""
     mlp = MLP(512, (512, 512, 512), 1)
     x = torch.randn(256, 512)
 
@@ -48,7 +49,28 @@ def reference_unit(iters: int) -> float:
         mlp.zero_grad(set_to_none=True)
         mlp(x).sum().backward()
 
-    return timed(step, iters)
+    return step
+
+
+def reference_unit(iters: int) -> float:
+    return timed(reference_step(), iters)
+
+
+def interleaved(fn, ref, iters: int, warmup: int = 3) -> tuple[float, float]:
+    """Median seconds of `fn` and of `ref`, called alternately, so that a machine whose load
+    changes over the run slows both alike and their ratio stays meaningful."""
+    for _ in range(warmup):
+        fn()
+        ref()
+    a, b = [], []
+    for _ in range(iters):
+        t = time.perf_counter()
+        fn()
+        a.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        ref()
+        b.append(time.perf_counter() - t)
+    return statistics.median(a), statistics.median(b)
 
 
 def synthetic_dataset(obs_dim: int, action_dim: int, n: int = 200_000) -> dict[str, np.ndarray]:
@@ -61,7 +83,9 @@ def synthetic_dataset(obs_dim: int, action_dim: int, n: int = 200_000) -> dict[s
 
 
 def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, compile_: bool, iters: int,
-                 device: str) -> tuple[float, float]:
+                 device: str, ref=None) -> tuple[float, float] | tuple[float, float, float]:
+    """(median seconds per update, first call's seconds), or with `ref` (a reference step) the
+    update's and the reference's medians measured interleaved, and the first call."""
     cfg = CoGHPConfig(**preset, precision=precision)
     ds = synthetic_dataset(obs_dim, action_dim)
     sampler = GoalSampler(ds, GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
@@ -73,7 +97,11 @@ def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, co
     t0 = time.perf_counter()
     agent.update(sampler.sample(cfg.batch_size, rng))
     first = time.perf_counter() - t0
-    return timed(lambda: agent.update(sampler.sample(cfg.batch_size, rng)), iters), first
+    step = lambda: agent.update(sampler.sample(cfg.batch_size, rng))  # noqa: E731
+    if ref is None:
+        return timed(step, iters), first
+    sec, ref_sec = interleaved(step, ref, iters)
+    return sec, ref_sec, first
 
 
 def eval_speed(episodes: int) -> tuple[float, float]:
@@ -175,6 +203,7 @@ def main() -> None:
     args = p.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     torch.set_num_threads(args.threads)
+    ref_step = reference_step()
     ref = reference_unit(args.iters)
     rows = []
     for name, preset, obs_dim, act_dim in (("pointmaze (H=1, f=32)", POINTMAZE, 2, 2),
@@ -185,21 +214,23 @@ def main() -> None:
         if args.gelu_variants and preset is POINTMAZE:
             modes += [("fp32", False, "none"), ("bf16", False, "none")]
         for precision, comp, gelu in modes:
-            sec, first = coghp_update(dict(preset, gelu=gelu) if gelu else preset, obs_dim, act_dim, precision, comp,
-                                      args.iters, args.device)
+            sec, ref_sec, first = coghp_update(dict(preset, gelu=gelu) if gelu else preset, obs_dim, act_dim,
+                                               precision, comp, args.iters, args.device, ref=ref_step)
             label = precision + (" + compile" if comp else " eager") + (f", gelu={gelu}" if gelu else "")
-            rows.append((name, label, 1 / sec, sec / ref, first))
-            print(f"{name:28s} {label:16s} {1 / sec:7.1f} updates/s  {sec / ref:5.1f} ref units  (first call {first:.1f} s)",
-                  flush=True)
+            rows.append((name, label, 1 / sec, sec / ref_sec, ref_sec, first))
+            print(f"{name:28s} {label:16s} {1 / sec:7.1f} updates/s  {sec / ref_sec:5.1f} ref units "
+                  f"(ref {ref_sec * 1e3:.1f} ms, first call {first:.1f} s)", flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     batched, single = eval_speed(args.eval_episodes) if "eval" not in skip else (float("nan"), float("nan"))
     lat = runtime_latency(args.latency_samples) if "latency" not in skip else {"_policy": "-"}
     policy_path = lat.pop("_policy")
     lines = [f"Machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
              f"torch {torch.__version__}, device {args.device}",
-             f"Reference unit (fp32 3x512 MLP fwd+bwd, batch 256): {ref * 1e3:.2f} ms", "",
-             "| update | mode | updates/s | cost (ref units) | first call (s) |", "| --- | --- | --- | --- | --- |"]
-    lines += [f"| {n} | {m} | {u:.1f} | {c:.1f} | {f:.1f} |" for n, m, u, c, f in rows]
+             f"Reference unit (fp32 3x512 MLP fwd+bwd, batch 256), alone at the start: {ref * 1e3:.2f} ms; "
+             "each row's cost divides by the reference measured interleaved with that row's updates", "",
+             "| update | mode | updates/s | cost (ref units) | ref unit (ms) | first call (s) |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {n} | {m} | {u:.1f} | {c:.1f} | {r * 1e3:.1f} | {f:.1f} |" for n, m, u, c, r, f in rows]
     lines += ["", f"Peak resident memory of the process: {peak_mb:.0f} MB", "",
               f"Evaluation, {args.eval_episodes} pointmaze episodes of task 1 (random-init CoGHP, 1000-step episodes): "
               f"batched {batched:.2f} episodes/s, one at a time {single:.2f} episodes/s ({batched / single:.1f}x)", "",
