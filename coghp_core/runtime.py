@@ -1,8 +1,12 @@
 """Deployment runtime: load an exported policy and map (observation, goal) -> action and subgoals.
 
 This is what the ROS node calls. For CoGHP it rebuilds only the acting networks (goal
-representation, policy, subgoal decoder); the baselines act through their own agent class. It runs in `torch.inference_mode` on preallocated input buffers, and is
-single-threaded by default so that a controller's latency is predictable.
+representation, policy, subgoal decoder) and, for the mixer backbone, acts through a flattened
+batch-1 forward whose results are bitwise those of the eager modules (see `_FastCoGHPActor`);
+the baselines act through their own agent class. It runs in `torch.inference_mode` on a
+preallocated input buffer, and is single-threaded by default so that a controller's latency is
+predictable. `act(..., decode_subgoals=False)` skips the subgoal decoder for callers that do not
+show subgoals.
 """
 from __future__ import annotations
 
