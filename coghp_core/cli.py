@@ -14,6 +14,7 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescription
 
 SUBCOMMANDS = {
     "datagen": ("coghp_core.data.generate", "generate OGBench datasets offline with OGBench's own oracles"),
+    "expert": ("coghp_core.expert.train_expert", "train or evaluate a locomotion expert (online SAC) for antmaze data"),
     "train": ("coghp_core.train", "train an agent on an OGBench dataset"),
     "eval": ("coghp_core.evaluate", "evaluate a run or checkpoint with OGBench's protocol"),
     "plot": ("coghp_core.plots", "draw learning curves and maze rollouts with subgoal chains to PNG"),

@@ -54,3 +54,15 @@ def tiny_policy_dir(tiny_pointmaze, tmp_path_factory) -> Path:
                           out=str(out / "run"), overrides=small, log_every=10, ckpt_every=10, threads=1),
                 show_progress=False)
     return export(run, out / "policy")
+
+
+@pytest.fixture(scope="session")
+def random_ant_expert(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An untrained (randomly initialised) SAC ant actor saved as an expert directory: stands in
+    for experts/ant where only the plumbing is under test."""
+    from coghp_core.expert.policy import ExpertPolicy
+    from coghp_core.expert.sac import SAC, SACConfig
+
+    out = tmp_path_factory.mktemp("ant-expert")
+    ExpertPolicy.save(out, SAC(29, 8, SACConfig(), seed=0), {"robot": "ant", "note": "untrained, for tests"})
+    return out

@@ -9,7 +9,7 @@ import pytest
 
 from coghp_core import cli
 from coghp_core.data import generate as gen
-from coghp_core.errors import DatasetError
+from coghp_core.errors import ConfigError, DatasetError
 
 NAV = "pointmaze-medium-navigate-v0"
 
@@ -139,11 +139,11 @@ def test_vertex_cells_exclude_straight_hallways() -> None:
 
 def test_unknown_env_lists_supported_names(tmp_path: Path) -> None:
     with pytest.raises(DatasetError) as exc:
-        gen.generate("antmaze-medium-navigate-v0", tmp_path, episodes=1, show_progress=False)
+        gen.generate("humanoidmaze-medium-navigate-v0", tmp_path, episodes=1, show_progress=False)
     message = str(exc.value)
-    assert "antmaze-medium-navigate-v0" in message
+    assert "humanoidmaze-medium-navigate-v0" in message
     for name in ("pointmaze-medium-navigate-v0", "pointmaze-giant-stitch-v0", "cube-single-play-v0",
-                 "cube-double-noisy-v0", "scene-play-v0"):
+                 "cube-double-noisy-v0", "scene-play-v0", "antmaze-medium-navigate-v0", "antmaze-large-explore-v0"):
         assert name in message
     assert _files(tmp_path) == []
 
@@ -256,3 +256,73 @@ def test_manipulation_short_episodes(tmp_path: Path, name: str, ob_dim: int, ext
     again, _ = gen.generate(name, tmp_path / "again", episodes=1, seed=0, show_progress=False,
                             max_episode_steps=80)
     assert again.read_bytes() == train_path.read_bytes()
+
+
+# --- antmaze: collected by a locomotion expert ----------------------------------------------------
+
+ANT = "antmaze-medium-navigate-v0"
+
+
+def test_antmaze_needs_an_expert(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="--expert experts/ant"):
+        gen.generate(ANT, tmp_path, episodes=1, show_progress=False)
+    assert _files(tmp_path) == []
+
+
+def test_pointmaze_refuses_an_expert(tmp_path: Path, random_ant_expert: Path) -> None:
+    with pytest.raises(ConfigError, match="need no expert"):
+        gen.generate(NAV, tmp_path, episodes=1, show_progress=False, expert=random_ant_expert)
+
+
+def test_antmaze_expert_sees_state_without_xy_and_the_oracle_direction(
+        tmp_path: Path, random_ant_expert: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from coghp_core.expert.policy import ExpertPolicy
+
+    seen: list[np.ndarray] = []
+    real_act = ExpertPolicy.act
+
+    def recording_act(self, obs):
+        seen.append(np.array(obs))
+        return real_act(self, obs)
+
+    monkeypatch.setattr(ExpertPolicy, "act", recording_act)
+    stats: dict[str, float] = {}
+    train, _ = gen.generate(ANT, tmp_path, episodes=1, show_progress=False, max_episode_steps=40,
+                            expert=random_ant_expert, stats=stats)
+    data = np.load(train)
+    assert data["observations"].shape == (40, 29) and data["actions"].shape == (40, 8)
+    assert data["qpos"].shape == (40, 15) and data["qvel"].shape == (40, 14)
+    inputs = np.stack(seen[:40])  # the first episode is the train episode
+    assert inputs.shape == (40, 29)
+    # the ant's state without x, y, then a unit direction
+    np.testing.assert_allclose(inputs[:, :27], data["observations"][:, 2:], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(inputs[:, 27:], axis=1), 1.0, atol=1e-4)
+    # recorded actions = clip(expert action + N(0, 0.2)): noisy but centred on the expert's
+    expert_actions = ExpertPolicy.load(random_ant_expert).act(inputs)
+    noise = data["actions"] - expert_actions
+    assert np.all(np.abs(data["actions"]) <= 1.0)
+    assert 0.1 < noise.std() < 0.3
+    assert stats["episodes"] == 2 and stats["goals_reached"] >= 0
+
+
+def test_antmaze_deterministic_per_seed(tmp_path: Path, random_ant_expert: Path) -> None:
+    kw = dict(episodes=1, show_progress=False, max_episode_steps=30, expert=random_ant_expert)
+    a, _ = gen.generate(ANT, tmp_path / "a", **kw)
+    b, _ = gen.generate(ANT, tmp_path / "b", **kw)
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_antmaze_explore_uses_random_directions(tmp_path: Path, random_ant_expert: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    from coghp_core.expert.policy import ExpertPolicy
+
+    seen: list[np.ndarray] = []
+    real_act = ExpertPolicy.act
+    monkeypatch.setattr(ExpertPolicy, "act", lambda self, obs: (seen.append(np.array(obs)), real_act(self, obs))[1])
+    gen.generate("antmaze-medium-explore-v0", tmp_path, episodes=1, show_progress=False, max_episode_steps=30,
+                 expert=random_ant_expert)
+    directions = np.stack(seen[:30])[:, 27:]
+    # one direction per 10 steps
+    for start in (0, 10, 20):
+        assert np.allclose(directions[start:start + 10], directions[start])
+    assert not np.allclose(directions[0], directions[10])

@@ -3,7 +3,9 @@ download is needed. Writes DIR/ENV.npz (train) and DIR/ENV-val.npz (validation, 
 episodes) in OGBench's file format; `ogbench.make_env_and_datasets(ENV, dataset_dir=DIR)` then loads
 them offline. Point-mass mazes follow the BFS oracle with N(0, 0.5) action noise; manipulation
 datasets use OGBench's scripted oracles (PlanOracle for play, MarkovOracle for noisy). Output is
-deterministic for a given seed. Manipulation is slow (about 780 env steps/s for cube on one core):
+deterministic for a given seed. antmaze datasets are collected by a locomotion expert (`--expert`,
+e.g. the shipped experts/ant) walking toward the BFS oracle's subgoal, with N(0, 0.2) action noise
+(explore: random directions every 10 steps, noise 1.0). Manipulation is slow (about 780 env steps/s for cube on one core):
 use --episodes for a quick, smaller dataset.
 """
 from __future__ import annotations
@@ -17,7 +19,7 @@ import zipfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import gymnasium
 import numpy as np
@@ -32,9 +34,14 @@ class Procedure:
     """How OGBench builds one dataset (its `data_gen_scripts` commands)."""
 
     env_id: str  # gymnasium id of the environment that collects the data
-    kind: str  # 'navigate' / 'stitch' (mazes), 'play' / 'noisy' (manipulation)
+    kind: str  # 'navigate' / 'stitch' / 'explore' (mazes), 'play' / 'noisy' (manipulation)
     episodes: int  # train episodes; validation gets a tenth
     episode_steps: int
+    noise: float = 0.0  # std of the Gaussian action noise of maze datasets
+
+    @property
+    def needs_expert(self) -> bool:
+        return self.env_id.startswith("antmaze")
 
 
 def _procedures() -> dict[str, Procedure]:
@@ -42,8 +49,13 @@ def _procedures() -> dict[str, Procedure]:
     for size in ("medium", "large", "giant"):
         env_id = f"pointmaze-{size}-v0"
         navigate = (500, 2001) if size == "giant" else (1000, 1001)
-        table[f"pointmaze-{size}-navigate-v0"] = Procedure(env_id, "navigate", *navigate)
-        table[f"pointmaze-{size}-stitch-v0"] = Procedure(env_id, "stitch", 5000, 201)
+        table[f"pointmaze-{size}-navigate-v0"] = Procedure(env_id, "navigate", *navigate, MAZE_ACTION_NOISE)
+        table[f"pointmaze-{size}-stitch-v0"] = Procedure(env_id, "stitch", 5000, 201, MAZE_ACTION_NOISE)
+        ant_id = f"antmaze-{size}-v0"
+        table[f"antmaze-{size}-navigate-v0"] = Procedure(ant_id, "navigate", *navigate, ANT_ACTION_NOISE)
+        table[f"antmaze-{size}-stitch-v0"] = Procedure(ant_id, "stitch", 5000, 201, ANT_ACTION_NOISE)
+        if size != "giant":  # OGBench has no antmaze-giant-explore
+            table[f"antmaze-{size}-explore-v0"] = Procedure(ant_id, "explore", 10000, 501, ANT_EXPLORE_NOISE)
     cube_episodes = {"single": 1000, "double": 1000, "triple": 3000, "quadruple": 5000}
     for count, episodes in cube_episodes.items():
         for kind in ("play", "noisy"):
@@ -57,15 +69,17 @@ def _procedures() -> dict[str, Procedure]:
     return table
 
 
-PROCEDURES = _procedures()
-SUPPORTED = tuple(PROCEDURES)
-
 MAZE_ACTION_NOISE = 0.5
+ANT_ACTION_NOISE, ANT_EXPLORE_NOISE = 0.2, 1.0
+EXPLORE_DIRECTION_STEPS = 10  # explore datasets draw a new random direction this often
 STITCH_GOAL_DISTANCE = 4  # BFS cells between a stitch episode's start and goal
 PLAN_NOISE, PLAN_NOISE_SMOOTHING = 0.1, 0.5
 MARKOV_MIN_NORM, MARKOV_NOISE = 0.4, 0.1
 # Noisy datasets take a uniformly random action this often; puzzles more often (OGBench's commands).
 P_RANDOM_ACTION = {"cube": 0.1, "scene": 0.1, "puzzle": 0.2}
+
+PROCEDURES = _procedures()
+SUPPORTED = tuple(PROCEDURES)
 
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member timestamps: same seed -> same bytes
 
@@ -88,13 +102,18 @@ def generate(
     show_progress: bool = True,
     *,
     max_episode_steps: int | None = None,
+    expert: str | Path | None = None,
+    stats: dict[str, float] | None = None,
 ) -> tuple[Path, Path]:
     """Generate `out_dir/<env_name>.npz` and `out_dir/<env_name>-val.npz`; returns (train, val) paths.
 
     `episodes` is the number of train episodes (default: OGBench's count); validation gets a tenth,
     at least one. `max_episode_steps` overrides OGBench's episode length, for smoke tests only.
+    `expert` is the locomotion expert directory antmaze datasets need. `stats`, if given, receives
+    collection statistics (maze datasets: goals reached).
     """
     proc = procedure(env_name)
+    walker = _load_walker(proc, expert)
     n_train = proc.episodes if episodes is None else int(episodes)
     steps = proc.episode_steps if max_episode_steps is None else int(max_episode_steps)
     if n_train < 1:
@@ -107,7 +126,8 @@ def generate(
     out.mkdir(parents=True, exist_ok=True)
     train_path, val_path = out / f"{env_name}.npz", out / f"{env_name}-val.npz"
 
-    collect = _collect_maze if proc.kind in ("navigate", "stitch") else _collect_manipulation
+    maze_kinds = ("navigate", "stitch", "explore")
+    stats = {} if stats is None else stats
     # The oracles and the maze reset draw from NumPy's global RNG; seed it and put the caller's back.
     with _global_numpy_seed(seed):
         env = gymnasium.make(proc.env_id, **_env_kwargs(proc), max_episode_steps=steps)
@@ -115,7 +135,10 @@ def generate(
             env.action_space.seed(seed)  # the maze reset takes a few random steps from it
             progress = tqdm(total=n_train + n_val, unit="ep", desc=env_name, disable=not show_progress)
             with progress:
-                episodes_data = collect(env, proc, n_train + n_val, seed, progress)
+                if proc.kind in maze_kinds:
+                    episodes_data = _collect_maze(env, proc, n_train + n_val, seed, progress, walker, stats)
+                else:
+                    episodes_data = _collect_manipulation(env, proc, n_train + n_val, seed, progress)
         finally:
             env.close()
 
@@ -123,6 +146,40 @@ def generate(
     val = _concatenate(episodes_data[n_train:])
     _write_npz_atomically([(val_path, val), (train_path, train)])
     return train_path, val_path
+
+
+Walker = Callable[[Any, np.ndarray], np.ndarray]  # (maze env, unit direction) -> expert action
+
+
+def _point_walker(maze: Any, direction: np.ndarray) -> np.ndarray:
+    return direction  # a point mass's expert action is the unit direction itself
+
+
+def _load_walker(proc: Procedure, expert: str | Path | None) -> Walker:
+    """The low-level expert that walks in a direction: identity for the point mass, the SAC ant for
+    antmaze (it sees the ant's state without x, y, then the unit direction, as in OGBench)."""
+    if not proc.needs_expert:
+        if expert is not None:
+            raise ConfigError(f"{proc.env_id} datasets need no expert: drop --expert")
+        return _point_walker
+    if expert is None:
+        raise ConfigError(f"{proc.env_id} datasets are walked by a locomotion expert: pass --expert experts/ant "
+                          "(shipped) or one trained with `coghp expert train`")
+    import torch
+
+    from coghp_core.expert.policy import ExpertPolicy
+
+    # Batch-1 forwards: a second thread only adds synchronisation (7 ms per GELU on a busy 2-core box).
+    torch.set_num_threads(1)
+    policy = ExpertPolicy.load(expert)
+    if policy.meta.get("robot") != "ant":
+        raise ConfigError(f"{expert} is an expert for {policy.meta.get('robot')!r}; antmaze needs an ant expert")
+
+    def ant_walker(maze: Any, direction: np.ndarray) -> np.ndarray:
+        state = maze.get_ob(ob_type="states")
+        return policy.act(np.concatenate([state[2:], direction]))
+
+    return ant_walker
 
 
 def _env_kwargs(proc: Procedure) -> dict[str, Any]:
@@ -215,8 +272,8 @@ def cells_at_distance(maze_map: np.ndarray, start: tuple[int, int], distance: in
     return found
 
 
-def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int,
-                  progress: tqdm) -> list[dict[str, np.ndarray]]:
+def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int, progress: tqdm,
+                  walker: Walker, stats: dict[str, float]) -> list[dict[str, np.ndarray]]:
     maze = env.unwrapped
     free, vertices = _maze_cells(maze.maze_map)
     # The oracle's next cell depends only on (current cell, goal cell): memoise its BFS, which is
@@ -229,33 +286,47 @@ def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: in
             subgoal_cache[key] = maze.get_oracle_subgoal(xy, goal_xy)[0]
         return subgoal_cache[key]
 
-    episodes = []
+    episodes, goals_reached, episodes_at_goal = [], 0, 0
     for ep in range(n_episodes):
         init_ij = free[np.random.randint(len(free))]
-        if proc.kind == "navigate":
-            goal_ij = vertices[np.random.randint(len(vertices))]
-        else:
+        if proc.kind == "stitch":
             nearby = cells_at_distance(maze.maze_map, init_ij, STITCH_GOAL_DISTANCE)
             goal_ij = nearby[np.random.randint(len(nearby))] if nearby else init_ij
+        else:
+            goal_ij = vertices[np.random.randint(len(vertices))]
         ob, _ = env.reset(seed=seed if ep == 0 else None,
                           options={"task_info": {"init_ij": init_ij, "goal_ij": goal_ij}})
         buf = _EpisodeBuffer(env.spec.max_episode_steps)
-        done = False
+        done, step, ever_at_goal = False, 0, False
         while not done:
-            xy = maze.get_xy()
-            direction = oracle_subgoal(xy, maze.cur_goal_xy) - xy
-            direction = direction / (np.linalg.norm(direction) + 1e-6)
-            # A point mass's expert action is the unit direction itself.
-            action = np.clip(direction + np.random.normal(0.0, MAZE_ACTION_NOISE, 2), -1.0, 1.0)
+            if proc.kind == "explore":
+                if step % EXPLORE_DIRECTION_STEPS == 0:
+                    direction = np.random.randn(2)
+                    direction = direction / (np.linalg.norm(direction) + 1e-6)
+            else:
+                xy = maze.get_xy()
+                direction = oracle_subgoal(xy, maze.cur_goal_xy) - xy
+                direction = direction / (np.linalg.norm(direction) + 1e-6)
+            action = walker(maze, direction)
+            action = np.clip(action + np.random.normal(0.0, proc.noise, action.shape), -1.0, 1.0)
             next_ob, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-            if info["success"] and proc.kind == "navigate":
-                maze.set_goal(goal_ij=vertices[np.random.randint(len(vertices))])
+            if info["success"]:
+                ever_at_goal = True
+                if proc.kind == "navigate":
+                    goals_reached += 1
+                    maze.set_goal(goal_ij=vertices[np.random.randint(len(vertices))])
             buf.add(observations=ob, actions=action, terminals=done,
                     qpos=info["prev_qpos"], qvel=info["prev_qvel"])
             ob = next_ob
+            step += 1
+        episodes_at_goal += int(ever_at_goal)
         episodes.append(buf.finish())
         progress.update()
+        if proc.kind == "navigate":
+            progress.set_postfix(goals_per_episode=f"{goals_reached / (ep + 1):.2f}")
+    stats.update(episodes=n_episodes, goals_reached=goals_reached, goals_per_episode=goals_reached / n_episodes,
+                 episodes_reaching_goal=episodes_at_goal / n_episodes)
     return episodes
 
 
@@ -403,24 +474,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, metavar="N", default=argparse.SUPPRESS,
                         help="train episodes (validation gets N/10, at least 1) (default: OGBench's count)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed; same seed, same files")
+    parser.add_argument("--expert", type=Path, metavar="DIR", default=argparse.SUPPRESS,
+                        help="locomotion expert for antmaze datasets (the shipped one: experts/ant)")
     parser.epilog = (
         "Supported: pointmaze-{medium,large,giant}-{navigate,stitch}-v0, "
         "cube-{single,double,triple,quadruple}-{play,noisy}-v0, scene-{play,noisy}-v0, "
-        "puzzle-{3x3,4x4,4x5,4x6}-{play,noisy}-v0. OGBench's sizes: navigate 1000 episodes of 1001 steps "
-        "(giant 500 of 2001), stitch 5000 of 201, manipulation 1000 of 1001 (triple and 4x5 3000, "
-        "quadruple and 4x6 5000). antmaze and humanoidmaze need trained experts that OGBench does not "
-        "ship. Example: coghp datagen --env pointmaze-medium-navigate-v0 --out data --episodes 20"
+        "puzzle-{3x3,4x4,4x5,4x6}-{play,noisy}-v0, antmaze-{medium,large,giant}-{navigate,stitch}-v0, "
+        "antmaze-{medium,large}-explore-v0 (with --expert). OGBench's sizes: navigate 1000 episodes of 1001 "
+        "steps (giant 500 of 2001), stitch 5000 of 201, explore 10000 of 501, manipulation 1000 of 1001 "
+        "(triple and 4x5 3000, quadruple and 4x6 5000). Examples: coghp datagen --env "
+        "pointmaze-medium-navigate-v0 --out data --episodes 20; coghp datagen --env "
+        "antmaze-medium-navigate-v0 --out data --expert experts/ant"
     )
 
 
 def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
-    paths = generate(args.env, args.out, episodes=getattr(args, "episodes", None), seed=args.seed)
+    stats: dict[str, float] = {}
+    paths = generate(args.env, args.out, episodes=getattr(args, "episodes", None), seed=args.seed,
+                     expert=getattr(args, "expert", None), stats=stats)
     elapsed = time.perf_counter() - start
     for path in paths:
         with np.load(path) as data:
             steps = len(data["terminals"])
             episodes = int(np.count_nonzero(data["terminals"]))
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {episodes} episodes, {steps} steps)")
+    if "goals_reached" in stats:
+        print(f"collection: {stats['goals_reached']} goals reached in {stats['episodes']} episodes "
+              f"({stats['goals_per_episode']:.2f} per episode), {stats['episodes_reaching_goal']:.0%} of episodes "
+              "reached at least one goal")
     print(f"done in {elapsed:.1f} s")
     return 0
