@@ -5,6 +5,12 @@ with discovery kept on loopback. The simulation steps in lockstep with the polic
 OGBench evaluation tasks (--episodes each, seeded as `coghp eval` seeds its episodes), prints one
 line per episode and a summary, and leaves a Rerun recording of the run (replay: rerun FILE.rrd).
 Ctrl-C stops both nodes cleanly; the recording keeps what ran.
+
+Which env and which policy: `--policy DIR` alone runs the policy in the env it was trained in;
+`--env ENV` alone runs the shipped policy for ENV (policies/<ENV without -v0>, e.g.
+policies/pointmaze-medium-navigate); neither runs pointmaze-medium-navigate-v0 with its shipped
+policy; both must name the same OGBench environment (a stitch- and a navigate-trained policy share
+one maze, e.g. antmaze-medium-v0), otherwise the demo stops with a one-line error.
 """
 from __future__ import annotations
 
@@ -22,14 +28,19 @@ from pathlib import Path
 from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_POLICY = REPO / "policies" / "pointmaze-medium-navigate"
+POLICIES = REPO / "policies"  # shipped policies, one directory per dataset name without "-v0"
+DEFAULT_ENV = "pointmaze-medium-navigate-v0"
+DATASET_KINDS = ("navigate", "stitch", "explore", "play", "noisy")
 STOP_TIMEOUT_S = 15.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", type=Path, default=DEFAULT_POLICY, metavar="DIR",
-                   help="exported policy directory (coghp export RUN --out DIR)")
-    p.add_argument("--env", dest="env_name", help="OGBench env to run in (default: the policy's own)")
+    p.add_argument("--policy", type=Path, default=None, metavar="DIR",
+                   help="exported policy directory (coghp export RUN --out DIR) (default: the shipped policy "
+                        "for --env, policies/<ENV without -v0>)")
+    p.add_argument("--env", dest="env_name",
+                   help=f"OGBench dataset name of the env to run, e.g. antmaze-medium-navigate-v0 (default: the "
+                        f"policy's own; without --policy: {DEFAULT_ENV})")
     p.add_argument("--episodes", type=int, default=1, help="episodes per evaluation task (5 tasks)")
     p.add_argument("--rrd", type=Path, default=Path("coghp-demo.rrd"), metavar="PATH",
                    help="Rerun recording to write")
@@ -51,15 +62,34 @@ def policy_env(policy_dir: Path) -> str:
         raise CheckpointError(f"{meta} is unreadable ({exc}); re-export the policy") from None
 
 
-def check_env_fits(env_name: str, policy_dir: Path) -> None:
-    """The policy drops observations of the wrong length, which would stall lockstep: refuse up front."""
-    from sim_bridge.sim import Simulation
+def ogbench_env(name: str) -> str:
+    """The OGBench environment a dataset name runs in: antmaze-medium-navigate-v0 -> antmaze-medium-v0
+    (as `ogbench.make_env_and_datasets` maps it); an env id stays as it is."""
+    parts = name.split("-")
+    return "-".join(parts[:-2] + parts[-1:]) if len(parts) >= 3 and parts[-2] in DATASET_KINDS else name
 
-    meta = json.loads((policy_dir / "policy.json").read_text())
-    sim = Simulation(env_name)
-    if (sim.obs_dim, sim.action_dim) != (meta["obs_dim"], meta["action_dim"]):
-        raise ConfigError(f"{env_name} has observation {sim.obs_dim} / action {sim.action_dim}, the policy "
-                          f"expects {meta['obs_dim']} / {meta['action_dim']}")
+
+def shipped_policy(env_name: str) -> Path:
+    return POLICIES / env_name.removesuffix("-v0")
+
+
+def choose(env_arg: str | None, policy_arg: Path | None) -> tuple[str, Path]:
+    """(env to simulate, policy directory) for --env / --policy, or a one-line error if they do not fit."""
+    if policy_arg is None:
+        env_name = env_arg or DEFAULT_ENV
+        policy_dir = shipped_policy(env_name)
+        if not (policy_dir / "policy.json").is_file():
+            raise ConfigError(f"no shipped policy for {env_name} ({policy_dir} has none): pass --policy DIR, "
+                              f"exported from a run on {env_name} with `coghp export RUN --out DIR`")
+    else:
+        policy_dir = policy_arg.expanduser().resolve()
+    trained_on = policy_env(policy_dir)
+    env_name = env_arg or trained_on
+    if ogbench_env(env_name) != ogbench_env(trained_on):
+        raise ConfigError(f"policy {policy_dir} was trained on {trained_on}, not in {env_name}'s environment "
+                          f"({ogbench_env(env_name)}): pass --policy DIR exported from a run on {env_name}, or drop "
+                          "--env to run the policy's own")
+    return env_name, policy_dir
 
 
 def executable(name: str) -> str:
@@ -108,11 +138,7 @@ def _echo(stream, out: list[str]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    policy_dir = args.policy.expanduser().resolve()
-    trained_on = policy_env(policy_dir)
-    env_name = args.env_name or trained_on
-    if env_name != trained_on:
-        check_env_fits(env_name, policy_dir)
+    env_name, policy_dir = choose(args.env_name, args.policy)
     if args.episodes < 1 or args.max_steps < 0:
         raise ConfigError("--episodes must be at least 1 and --max-steps at least 0")
     rrd = args.rrd.expanduser().resolve()

@@ -26,11 +26,20 @@ META_NAME = "policy.json"
 
 
 def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[float], list[float]]:
-    """(a full goal state, its x/y indices or None, action low, action high) read from the env itself."""
-    from coghp_core.envs import make_env
+    """(a full goal state, its x/y indices or None, action low, action high) read from the env itself.
+
+    The template is evaluation task 1's goal state after a fully seeded reset (seed 0, as
+    `reset_env` seeds it), so exporting twice gives the same template. Navigation: the robot's pose
+    at a goal; for the ant its torso height, orientation, joint angles and velocities come from it
+    and x, y are replaced by each target."""
+    from coghp_core.envs import make_env, reset_env
 
     env = make_env(env_name)
-    _, info = env.reset(seed=0, options=dict(task_id=1, render_goal=False))
+    saved = np.random.get_state()  # reset_env seeds NumPy's global generator: put the caller's back
+    try:
+        _, info = reset_env(env, 0, dict(task_id=1, render_goal=False))
+    finally:
+        np.random.set_state(saved)
     low, high = env.action_space.low.astype(float).tolist(), env.action_space.high.astype(float).tolist()
     env.close()
     xy = [0, 1] if parse_env(env_name)[0] in NAVIGATION else None

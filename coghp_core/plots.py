@@ -1,9 +1,10 @@
 """Draw a run's learning curves and, for mazes, rollouts with their decoded subgoal chains (PNG).
 
 RUN/plots/curves.png: losses, value estimates and (if RUN/eval.csv exists) success over steps.
-RUN/plots/rollout_task{i}.png: the maze, the agent's path, the goal and, at a few moments, the
-decoded subgoal chain agent -> z_1 -> ... -> z_H -> goal (nearest blue, then green, farthest red,
-as in the paper's figure).
+RUN/plots/rollout_task{i}.png (navigation: pointmaze, antmaze, humanoidmaze): the maze, the agent's
+path, the goal and, at a few moments, the decoded subgoal chain agent -> z_1 -> ... -> z_H -> goal
+(nearest blue, then green, farthest red, as in the paper's figure), all in the x, y plane (the
+first two state values; an ant's subgoals are full 29-value states, drawn at their x, y).
 """
 from __future__ import annotations
 
@@ -90,6 +91,18 @@ def draw_maze(ax, env) -> None:
     ax.autoscale_view()
 
 
+XY = slice(0, 2)  # OGBench navigation states (point mass, ant, humanoid) start with the agent's x, y
+
+
+def chain_xy(trace: dict[str, np.ndarray], t: int) -> np.ndarray:
+    """(H + 2, 2): the x, y plane of the chain drawn at step `t`: agent -> z_1 (nearest) -> ... -> z_H -> goal.
+
+    `trace["subgoals"][t]` holds the decoded subgoal states far -> near (row 0 = z_H), full states
+    (29 values for the ant), of which only x, y are drawn."""
+    subs = trace["subgoals"][t]
+    return np.concatenate([trace["observations"][t, XY][None], subs[::-1, XY], trace["goal"][XY][None]])
+
+
 def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> list[Path]:
     import matplotlib
 
@@ -110,19 +123,17 @@ def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> l
     for task_id, trace in res["traces"].items():
         fig, ax = plt.subplots(figsize=(6, 6))
         draw_maze(ax, env)
-        xy = trace["observations"][:, :2]
+        xy = trace["observations"][:, XY]
         ax.plot(xy[:, 0], xy[:, 1], color="0.1", lw=1.2, label="agent path")
         ax.plot(*xy[0], "ko", ms=7, label="start")
-        ax.plot(*trace["goal"][:2], marker="*", color="gold", mec="k", ms=18, ls="", label="goal")
-        subs = trace["subgoals"]  # (T, H, obs_dim), far -> near
-        h = subs.shape[1]
+        ax.plot(*trace["goal"][XY], marker="*", color="gold", mec="k", ms=18, ls="", label="goal")
+        h = trace["subgoals"].shape[1]  # (T, H, obs_dim), far -> near
         colors = subgoal_colors(h)  # near -> far
-        for t in range(0, len(subs), every):
-            chain = [xy[t]] + [subs[t, h - 1 - i, :2] for i in range(h)] + [trace["goal"][:2]]
-            chain = np.asarray(chain)
+        for t in range(0, len(trace["subgoals"]), every):
+            chain = chain_xy(trace, t)
             ax.plot(chain[:, 0], chain[:, 1], color="0.5", lw=0.7, ls="--")
             for i in range(h):
-                ax.plot(*subs[t, h - 1 - i, :2], "o", color=colors[i], ms=6, mec="k", mew=0.4,
+                ax.plot(*chain[1 + i], "o", color=colors[i], ms=6, mec="k", mew=0.4,
                         label=f"z_{i + 1}" if t == 0 else None)
         success = res["tasks"][task_id]["success"] > 0
         ax.set_title(f"{env_name} task {task_id}: {'success' if success else 'failure'} (step {payload['step']})")
