@@ -359,3 +359,29 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
             np.testing.assert_allclose(positions, want, atol=1e-5)
             recorded_chains += 1
     assert recorded_chains >= 5 * (steps - 1)
+
+
+def test_policy_node_recording_draws_the_ant_in_the_xy_plane(ant_policy, tiny_antmaze, tmp_path, one_thread):
+    """policy_node's Rerun recorder (rerun_mode save) on ant states: position, goal and chain at x, y."""
+    from coghp_ros.node_rerun import make_recorder
+
+    policy = Policy.load(ant_policy)
+    goal = policy.goal_from_xy(12.0, 4.0)
+    states = np.load(tiny_antmaze / f"{ANT}.npz")["observations"][:6]
+    rec = make_recorder("save", str(tmp_path / "node.rrd"), ANT)
+    outs = []
+    for obs in states:
+        out = policy.act(obs, goal)
+        outs.append(out)
+        rec.log(obs, goal, out.action, out.subgoals)
+    rec.close()
+    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
+    subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "node.rrd")], check=True, capture_output=True)
+    agents = rrd_by_episode(tmp_path / "node.rrd", "/world/agent", "Points3D:positions")
+    chains = rrd_by_episode(tmp_path / "node.rrd", "/world/subgoals", "Points3D:positions")
+    goals = rrd_by_episode(tmp_path / "node.rrd", "/world/goal", "Points3D:positions")
+    assert list(agents) == [0] and len(agents[0]) == len(states)  # one goal: one segment, one row per action
+    np.testing.assert_allclose([v[0] for _, v in agents[0]], [[*s[:2], 0.0] for s in states], atol=1e-6)
+    np.testing.assert_allclose(goals[0][0][1], [[12.0, 4.0, 0.0]])
+    for (_, got), out in zip(chains[0], outs, strict=True):
+        np.testing.assert_allclose(got, [[*out.subgoals[1, :2], 0.0], [*out.subgoals[0, :2], 0.0]], atol=1e-6)
