@@ -12,7 +12,7 @@ import gymnasium
 import numpy as np
 import ogbench
 
-from coghp_core.data.generate import SUPPORTED
+from coghp_core.data.generate import PROCEDURES, SUPPORTED
 from coghp_core.errors import ConfigError, DatasetError
 
 REQUIRED_KEYS = ("observations", "actions", "terminals")
@@ -41,7 +41,10 @@ def dataset_path(env_name: str, dataset_dir: str | Path, val: bool = False) -> P
 def datagen_command(env_name: str, dataset_dir: str | Path) -> str:
     """The shell command that (re)creates the files for `env_name` in `dataset_dir`."""
     stem = dataset_file_name(env_name)
-    return f"coghp datagen --env {shlex.quote(stem)} --out {shlex.quote(str(dataset_dir))}"
+    command = f"coghp datagen --env {shlex.quote(stem)} --out {shlex.quote(str(dataset_dir))}"
+    if stem in PROCEDURES and PROCEDURES[stem].needs_expert:
+        command += " --expert experts/ant"  # antmaze data is walked by the (shipped) ant expert
+    return command
 
 
 def _fix(env_name: str, dataset_dir: str | Path, verb: str = "regenerate") -> str:
