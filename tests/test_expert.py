@@ -3,6 +3,7 @@ expert on disk, and the CLI's errors."""
 from __future__ import annotations
 
 import copy
+import csv
 import math
 from pathlib import Path
 
@@ -154,6 +155,8 @@ def test_expert_round_trip_and_evaluation(tmp_path: Path) -> None:
                        eval_episodes=1, show_progress=False, cfg=SMALL)
     expert = ExpertPolicy.load(tmp_path / "run" / "expert")  # written at the last step
     assert expert.meta["train_steps"] == 60 and expert.meta["robot"] == "ant"
+    rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    assert rows[-1]["step"] == "60" and float(rows[-1]["eval_speed"]) == pytest.approx(expert.meta["eval_speed"])
     obs = np.random.default_rng(0).standard_normal((7, 29)).astype(np.float32)
     np.testing.assert_array_equal(expert.act(obs), run.sac.act(torch.from_numpy(obs), deterministic=True).numpy())
     state = np.random.get_state()

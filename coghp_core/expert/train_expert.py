@@ -27,7 +27,8 @@ from coghp_core.train import MetricsLog, StopFlag
 
 CHECKPOINT = "expert-checkpoint.pt"
 BUFFER_SIZE = 1_000_000  # OGBench's; fixed, so that a resumed run may extend --steps
-EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + episode, apart from training
+EVAL_SEED = 10_000
+EVAL_KEYS = ("eval_return", "eval_speed", "eval_length", "eval_fall_rate")  # evaluation episodes use seeds EVAL_SEED + episode, apart from training
 
 
 def evaluate_expert(act, robot: str, episodes: int, seed: int = EVAL_SEED) -> dict[str, float]:
@@ -162,7 +163,7 @@ def train_expert(out: Path, robot: str = "ant", steps: int = 400_000, seed: int 
                 row = {"step": i, "time": time.time() - t0,
                        "train_return": float(np.mean(run.last_returns)) if run.last_returns else float("nan")}
                 row.update({k: float(v) for k, v in info.items()})
-                row.update(evaluated)
+                row.update({k: evaluated.get(k, float("nan")) for k in EVAL_KEYS})  # fixed csv header
                 log.append(row)
                 log.flush()
             if i % ckpt_every == 0 or i == run.steps:
@@ -223,7 +224,11 @@ def run(args: argparse.Namespace) -> int:
     if args.steps <= args.seed_steps:
         raise ConfigError(f"--steps ({args.steps}) must exceed --seed-steps ({args.seed_steps})")
     torch.set_num_threads(max(1, args.threads))
-    train_expert(args.out, args.robot, args.steps, args.seed, args.seed_steps, args.eval_every,
-                 args.eval_episodes, args.ckpt_every, resume=args.resume)
-    print(f"expert written to {args.out / 'expert'}")
+    run = train_expert(args.out, args.robot, args.steps, args.seed, args.seed_steps, args.eval_every,
+                       args.eval_episodes, args.ckpt_every, resume=args.resume)
+    expert = args.out / "expert"
+    if (expert / "expert.json").exists():
+        meta = ExpertPolicy.load(expert).meta
+        print(f"expert from step {meta['train_steps']} in {expert} (speed {meta['eval_speed']:.3f} m/s)"
+              + ("" if run.i >= run.steps else f"; training stopped at step {run.i}"))
     return 0
