@@ -79,6 +79,34 @@ def plot_curves(run: Path, out: Path) -> Path:
     return path
 
 
+def plot_expert_curves(run: Path, out: Path) -> Path:
+    """A `coghp expert train` run: return, speed along the command, temperature, entropy, critic loss."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = _read_csv(run / "metrics.csv")
+    panels = [("train_return", "training return (last 10 episodes)"),
+              ("eval_speed", "eval speed along the command (m/s)"), ("eval_fall_rate", "eval falls (fraction)"),
+              ("alpha", "temperature alpha"), ("entropy", "policy entropy"), ("critic_loss", "critic loss")]
+    panels = [p for p in panels if p[0] in m and np.isfinite(m[p[0]]).any()]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), squeeze=False)
+    for ax, (key, title) in zip(axes.flat, panels):
+        ok = np.isfinite(m[key])
+        ax.plot(m["step"][ok], m[key][ok], "-o" if key.startswith("eval") else "-", lw=1, ms=3)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("environment step")
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.suptitle(f"SAC expert: {run.name}")
+    fig.tight_layout()
+    path = out / "expert-curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def draw_maze(ax, env) -> None:
     from matplotlib.patches import Rectangle
 
@@ -148,7 +176,7 @@ def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> l
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train")
+    p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train or coghp expert train")
     p.add_argument("--out", help="output folder (default RUN/plots)")
     p.add_argument("--tasks", default="1,2,3,4,5", help="evaluation tasks to draw rollouts for ('' for none)")
     p.add_argument("--every", type=int, default=100, help="draw the subgoal chain every N steps of the rollout")
@@ -160,6 +188,9 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_path)
     out = Path(args.out) if args.out else run_dir / "plots"
     out.mkdir(parents=True, exist_ok=True)
+    if (run_dir / "expert-checkpoint.pt").exists():
+        print(f"wrote {plot_expert_curves(run_dir, out)}")
+        return 0
     made = [plot_curves(run_dir, out)]
     tasks = parse_tasks(args.tasks)
     if tasks:

@@ -157,6 +157,9 @@ def test_expert_round_trip_and_evaluation(tmp_path: Path) -> None:
     assert expert.meta["train_steps"] == 60 and expert.meta["robot"] == "ant"
     rows = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
     assert rows[-1]["step"] == "60" and float(rows[-1]["eval_speed"]) == pytest.approx(expert.meta["eval_speed"])
+    assert cli.main(["plot", str(tmp_path / "run")]) == 0
+    png = tmp_path / "run" / "plots" / "expert-curves.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     obs = np.random.default_rng(0).standard_normal((7, 29)).astype(np.float32)
     np.testing.assert_array_equal(expert.act(obs), run.sac.act(torch.from_numpy(obs), deterministic=True).numpy())
     state = np.random.get_state()
