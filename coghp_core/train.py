@@ -140,13 +140,12 @@ class StopFlag:
 def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True) -> Path:
     from coghp_core.data.dataset import load as load_dataset
 
-    if spec.threads:
-        torch.set_num_threads(spec.threads)
     if resume:
         run = Path(resume)
         saved = json.loads((run / "config.json").read_text())
         steps = spec.steps if spec.steps != TrainSpec.steps else saved["spec"]["steps"]
-        spec = TrainSpec(**dict(saved["spec"], steps=steps))
+        threads = spec.threads or saved["spec"].get("threads", 0)  # the run's own thread count unless overridden
+        spec = TrainSpec(**dict(saved["spec"], steps=steps, threads=threads))
         payload = load_checkpoint(run / CHECKPOINT_NAME)
         agent = build_agent(payload, spec.device)
         cfg = agent.cfg
@@ -160,6 +159,8 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
         run.mkdir(parents=True, exist_ok=True)
         agent = None
         elapsed = 0.0
+    if spec.threads:
+        torch.set_num_threads(spec.threads)
     _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
     obs_dim, action_dim = train_ds["observations"].shape[1], train_ds["actions"].shape[1]
     if agent is None:

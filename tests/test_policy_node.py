@@ -263,8 +263,9 @@ def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
         markers_before = len(client.markers)
         done = client.call(client.reset_cli, Trigger.Request())
         assert done.success and "cleared" in done.message
-        client.spin_until(lambda: len(client.markers) > markers_before, "the DELETEALL marker")
-        assert [m.action for m in client.markers[-1].markers] == [Marker.DELETEALL]
+        # subgoal markers of obs_b's action may still be in flight: wait for the reset's own message
+        client.spin_until(lambda: any([m.action for m in arr.markers] == [Marker.DELETEALL]
+                                      for arr in client.markers[markers_before:]), "the DELETEALL marker")
         client.obs_pub.publish(vec_msg(obs_a))
         status = client.processed(seen + 3)
         assert status.message == "waiting for goal"  # the goal is forgotten: no action for obs_a

@@ -33,7 +33,9 @@ def test_resume_is_exact(tiny_pointmaze, tmp_path):
     straight = train(spec(tiny_pointmaze, tmp_path / "a", 8), show_progress=False)
     part = train(spec(tiny_pointmaze, tmp_path / "b", 5), show_progress=False)
     assert load_checkpoint(part)["step"] == 5
+    torch.set_num_threads(2)
     resumed = train(TrainSpec(env_name=ENV, steps=8), resume=str(part), show_progress=False)
+    assert torch.get_num_threads() == 1  # the run's own --threads, not the resuming call's default
     a, b = weights(straight), weights(resumed)
     for module in ("value", "target_value", "policy", "decoder"):
         for k in a[module]:
