@@ -1,7 +1,10 @@
 """MLPs in OGBench's style: Linear -> GELU -> LayerNorm per hidden layer, and length normalisation.
 
 `gelu` is "tanh" (the tanh approximation: Flax's `nn.gelu` default, so what the JAX reference
-code trains with, and about 10x faster than the erf form on CPU) or "none" (exact erf GELU).
+code trains with) or "none" (exact erf GELU). On this project's CPU (torch 2.13, oneDNN) the erf
+form is the faster one, about 4x per call and 15 % per CoGHP update (benchmarks/results/
+train_throughput.md): pass `--set gelu='"none"'` where matching the reference's activation does
+not matter.
 """
 from __future__ import annotations
 
