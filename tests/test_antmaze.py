@@ -26,6 +26,7 @@ from coghp_core.evaluate import episode_seed, run_task
 from coghp_core.runtime import Policy
 from coghp_core.train import TrainSpec, make_config, train
 from sim_bridge.sim import Simulation, evaluation_seed
+from test_sim_node import rrd_by_episode
 
 ANT = "antmaze-medium-navigate-v0"
 OBS, ACT = 29, 8  # ant qpos (15) + qvel (14); 8 joint torques
@@ -300,21 +301,6 @@ def test_demo_env_and_policy_must_name_the_same_maze(tiny_policy_dir, ant_policy
 
 
 # --- the ROS closed loop ---------------------------------------------------------------------------
-
-def rrd_by_episode(path: Path, entity: str, column: str) -> dict[int, list[tuple[int, list]]]:
-    """{episode: [(step, value), ...]} of one column, steps ascending."""
-    from rerun.chunk import RrdReader
-
-    out: dict[int, list] = {}
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path == entity:
-            b = chunk.to_record_batch()
-            if column in b.schema.names:
-                for e, s, v in zip(b.column("episode").to_pylist(), b.column("step").to_pylist(),
-                                   b.column(column).to_pylist(), strict=True):
-                    out.setdefault(e, []).append((s, v))
-    return {e: sorted(v, key=lambda sv: sv[0]) for e, v in out.items()}
-
 
 def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_policy, tmp_path, capsys, one_thread):
     from coghp_ros.rerun_log import chain_points
