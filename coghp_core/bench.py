@@ -11,7 +11,9 @@ Each cell runs `coghp train` (with periodic evaluation for the learning curves) 
 `coghp eval --json` in its own process, at most --jobs at a time (or as Ray tasks with --ray
 ADDRESS; the workers must see the same file system and repository). A cell is finished when its
 `result.json` holds the cell's exact spec; finished cells are skipped, and an interrupted cell
-resumes from its checkpoint (`coghp train --resume`). After the grid, OUT/results.md (rows:
+resumes from its checkpoint (`coghp train --resume`). Cells train in fp32 unless the method's
+overrides set `precision` (not `coghp train`'s machine-dependent auto), so results do not depend
+on the CPU that ran them. After the grid, OUT/results.md (rows:
 datasets, columns: methods, mean +- std over seeds of the success rate in %), OUT/results.csv,
 OUT/cells.csv and OUT/curves_<env>.png are (re)written from whatever cells are finished.
 """
@@ -210,6 +212,8 @@ def cell_commands(cell: Cell, out: Path) -> list[list[str]]:
                 cmd += ["--eval-every", str(s.curve_every), "--eval-episodes", str(s.curve_episodes)]
             for k, v in m.overrides.items():
                 cmd += ["--set", f"{k}={json.dumps(v)}"]
+            if "precision" not in m.overrides:  # fp32 unless the suite says: results must not depend on the CPU
+                cmd += ["--precision", "fp32"]
             cmds.append(cmd)
         eval_json = run / "eval.json"
         cmds.append(coghp_cmd("eval", str(run), "--episodes", str(s.eval_episodes), "--seed", str(cell.seed),

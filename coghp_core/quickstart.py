@@ -26,16 +26,17 @@ def run(args: argparse.Namespace) -> int:
     from coghp_core.checkpoint import build_agent, load_checkpoint
     from coghp_core.export import export
     from coghp_core.plots import plot_curves
-    from coghp_core.train import TrainSpec, train
+    from coghp_core.train import TrainSpec, resolve_precision, train
 
     out = Path(args.out)
     data = out / "data"
     if not dataset_path(ENV, data).exists():
         print(f"[1/4] generating {ENV} ({args.episodes} episodes) with OGBench's oracle procedure")
         generate(ENV, data, episodes=args.episodes, seed=0)
-    print(f"[2/4] training CoGHP (paper preset, bf16) for {args.steps} updates")
-    run_dir = train(TrainSpec(env_name=ENV, steps=args.steps, dataset_dir=str(data), out=str(out / "run"),
-                              overrides={"precision": "bf16"}, log_every=25, ckpt_every=100))
+    spec = TrainSpec(env_name=ENV, steps=args.steps, dataset_dir=str(data), out=str(out / "run"), log_every=25,
+                     ckpt_every=100)
+    print(f"[2/4] training CoGHP (paper preset, {resolve_precision(spec.precision, spec.device)}) for {args.steps} updates")
+    run_dir = train(spec)
     print(f"[3/4] evaluating ({args.eval_episodes} episodes x 5 tasks, temperature 0)")
     agent = build_agent(load_checkpoint(run_dir), with_optimizers=False)
     result = evaluate(agent, ENV, episodes=args.eval_episodes)

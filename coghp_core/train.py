@@ -46,6 +46,7 @@ class TrainSpec:
     eval_episodes: int = 10
     threads: int = 0  # 0: torch's default
     device: str = "cpu"
+    precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -71,10 +72,41 @@ def git_commit() -> str:
         return "unknown"
 
 
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+def fast_bf16(device: str) -> bool:
+    """Whether bf16 matmuls are fast here: a CUDA GPU with bf16, or a CPU with AMX tiles (where they
+    run 5-7x faster than fp32; with AVX-512 BF16 alone the gain is small)."""
+    if torch.device(device).type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    try:
+        return bool(torch.cpu._is_amx_tile_supported())
+    except AttributeError:  # a torch without the query: assume not
+        return False
+
+
+def resolve_precision(requested: str, device: str) -> str:
+    if requested not in PRECISIONS:
+        raise ConfigError(f"--precision {requested!r} is not one of {', '.join(PRECISIONS)}")
+    if requested != "auto":
+        return requested
+    return "bf16" if fast_bf16(device) else "fp32"
+
+
 def make_config(spec: TrainSpec):
     _, cfg_cls = get_agent(spec.agent)
     values = cfg_cls().to_dict()
     values.update(presets.resolve(spec.agent, spec.env_name, spec.preset))
+    if "precision" in values:
+        set_value = spec.overrides.get("precision")
+        if set_value is not None and spec.precision not in ("auto", set_value):
+            raise ConfigError(f"--precision {spec.precision} and --set precision={set_value} disagree; give one")
+        values["precision"] = set_value or resolve_precision(spec.precision, spec.device)
+    elif spec.precision == "bf16":
+        raise ConfigError(f"{spec.agent} trains in fp32 only; --precision bf16 applies to coghp")
+    else:
+        resolve_precision(spec.precision, spec.device)  # validates the name
     values.update(spec.overrides)
     return cfg_cls.from_dict(values)
 
@@ -180,7 +212,8 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             "np_rng": np_rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "wall_time": elapsed})
         metrics.flush()
 
-    bar = tqdm(total=spec.steps, initial=agent.step, desc=f"train {spec.agent} {spec.env_name}",
+    precision = f" [{cfg.precision}]" if hasattr(cfg, "precision") else ""
+    bar = tqdm(total=spec.steps, initial=agent.step, desc=f"train {spec.agent} {spec.env_name}{precision}",
                disable=not show_progress, dynamic_ncols=True, unit="step")
     t_last, steps_last = time.perf_counter(), agent.step
     with StopFlag() as flag:
@@ -238,6 +271,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--precision", default="auto", choices=PRECISIONS,
+                   help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
+                        "auto (default) picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
+                        "Acting and evaluation are always fp32.")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 
 
@@ -248,7 +285,7 @@ def run(args: argparse.Namespace) -> int:
                      seed=args.seed, dataset_dir=args.dataset_dir, out=args.out,
                      overrides=parse_overrides(args.overrides), log_every=args.log_every, ckpt_every=args.ckpt_every,
                      eval_every=args.eval_every, eval_episodes=args.eval_episodes, threads=args.threads,
-                     device=args.device)
+                     device=args.device, precision=args.precision)
     if args.print_config:
         print(json.dumps(make_config(spec).to_dict(), indent=2))
         return 0

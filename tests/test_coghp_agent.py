@@ -196,6 +196,21 @@ def test_action_advantage_uses_the_nearest_target_subgoal():
     assert not torch.allclose(adv_l, other)
 
 
+def test_advantages_from_the_actors_phi_outputs_match_a_fresh_evaluation():
+    agent = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=2), seed=6)
+    b = batch(2, n=8)
+    with torch.no_grad():
+        phi_goal = agent.value.phi(b["observations"], b["actor_goals"])
+        phi_near = agent.value.phi(b["observations"], b["subgoal_targets"][:, -1])
+    fresh = agent.advantages(b)
+    reused = agent.advantages(b, phi_goal, phi_near)
+    for a, r in zip(fresh, reused):
+        torch.testing.assert_close(r, a, atol=1e-5, rtol=1e-5)
+    # Swapping the two latents must change the result (the slots are not interchangeable).
+    swapped = agent.advantages(b, phi_near, phi_goal)
+    assert not torch.allclose(swapped[1], fresh[1], atol=1e-4)
+
+
 def test_without_subgoals_the_action_advantage_uses_the_goal():
     agent = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=0), seed=4)
     b = batch(0, n=8)

@@ -40,12 +40,12 @@ def inputs(n=6, obs_dim=3, seed=0):
 
 VARIANTS = [
     dict(),
-    dict(gelu="none"),  # the exact erf GELU of the shipped pointmaze policy
+    dict(gelu="tanh"),  # the tanh approximation (the JAX reference's activation)
     dict(num_subgoals=3, generation_order="forward"),
     dict(num_subgoals=0),
     dict(goal_encoding="separate", num_subgoals=2),
     dict(causal_mixer="none", mixer_layer_norm=False, num_mixer_blocks=2),
-    dict(causal_mixer="fixed", gelu="none", num_subgoals=2),
+    dict(causal_mixer="fixed", gelu="tanh", num_subgoals=2),
     dict(causal_mixer="transposed"),
 ]
 

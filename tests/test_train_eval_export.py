@@ -22,7 +22,7 @@ SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32}
 
 def spec(data, out, steps, **kw) -> TrainSpec:
     return TrainSpec(env_name=ENV, steps=steps, dataset_dir=str(data), out=str(out), overrides=dict(SMALL, **kw),
-                     log_every=2, ckpt_every=3, threads=1)
+                     log_every=2, ckpt_every=3, threads=1, precision="auto" if "precision" in kw else "fp32")
 
 
 def weights(run):

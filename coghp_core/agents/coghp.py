@@ -58,7 +58,9 @@ class CoGHPConfig:
     mixer_layer_norm: bool = True  # the paper's block; the reference code has none (False)
     goal_encoding: str = "concat"  # e_g = phi([s; g]) ("concat", navigation) or feature MLP of g ("separate")
     decoder_hidden_dims: tuple[int, ...] = (256, 256)
-    gelu: str = "tanh"  # "tanh" approximation (Flax's default, the reference code's) or "none" (exact erf)
+    # GELU: "none" is the exact (erf) GELU of the paper's definition, and 4x faster per call here than
+    # "tanh", the approximation (Flax's default, so the JAX reference code's); they differ by < 5e-4.
+    gelu: str = "none"
     # Method.
     num_subgoals: int = 1  # H (0..10)
     subgoal_steps: int = 25  # k
@@ -232,15 +234,27 @@ class CoGHPAgent:
         return loss, {"value/loss": loss.detach(), "value/v_mean": v.detach().mean(), "value/v_min": v.detach().min()}
 
     @torch.no_grad()
-    def advantages(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """(A^h (B, H) far->near, A^l (B,)), from one batched call of the online value (mean of heads)."""
+    def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
+                   phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(A^h (B, H) far->near, A^l (B,)), from one batched call of the online value heads (mean).
+
+        phi_goal = phi([s; g]) and phi_near = phi([s; s_1]) may be passed in when the actor's forward
+        already computed them (e_g and the nearest target latent), so phi runs only on the inputs
+        nobody else evaluates: [s_i; g] and [s'; s_1].
+        """
         obs, nxt, goals, targets = b["observations"], b["next_observations"], b["actor_goals"], b["subgoal_targets"]
         bsz, h = obs.shape[0], targets.shape[1]
         nearest = targets[:, -1] if h else goals  # s_1, the action's goal
-        states = torch.cat([obs, targets.transpose(0, 1).reshape(h * bsz, obs.shape[1]), obs, nxt])
-        gls = torch.cat([goals, goals.repeat(h, 1), nearest, nearest])
+        sub_states = targets.transpose(0, 1).reshape(h * bsz, obs.shape[1])
+        states = torch.cat([obs, sub_states, obs, nxt])
         with self.autocast():
-            v = self.value(states, gls).float().mean(dim=0)
+            if phi_goal is None or phi_near is None:
+                reps = self.value.phi(states, torch.cat([goals, goals.repeat(h, 1), nearest, nearest]))
+            else:
+                reps = torch.cat([phi_goal, self.value.phi(torch.cat([sub_states, nxt]),
+                                                           torch.cat([goals.repeat(h, 1), nearest])).to(phi_goal.dtype)])
+                reps = torch.cat([reps[:bsz * (h + 1)], phi_near.to(reps.dtype), reps[bsz * (h + 1):]])
+            v = self.value.from_rep(states, reps).float().mean(dim=0)
         v_sg = v[:bsz]
         v_sub = v[bsz:bsz + h * bsz].view(h, bsz).T
         v_s_near, v_next_near = v[bsz + h * bsz:bsz * (h + 2)], v[bsz * (h + 2):]
@@ -253,7 +267,6 @@ class CoGHPAgent:
 
     def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         cfg = self.cfg
-        adv_h, adv_l = self.advantages(b)
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         h = targets.shape[1]
         with self.autocast():
@@ -268,6 +281,12 @@ class CoGHPAgent:
             else:
                 sub_gen, _, act_mean = self.policy.generate(e_o, e_g, temperature=1.0, grad_through_samples=True)
             decoded = self.decoder(latents.detach())
+        # The advantages reuse phi([s; g]) (e_g) and phi([s; s_1]) from this forward, in their own
+        # autocast region (weight casts cached under no_grad must not meet the graph above).
+        if cfg.goal_encoding == "concat":
+            adv_h, adv_l = self.advantages(b, e_g.detach(), (latents[:, -1] if h else e_g).detach())
+        else:
+            adv_h, adv_l = self.advantages(b)
         sub_means = from_generation_order(sub_gen.float(), cfg.generation_order)  # far->near
         target_lat = latents.detach().float()
         info: dict[str, torch.Tensor] = {}

@@ -1,10 +1,11 @@
 """MLPs in OGBench's style: Linear -> GELU -> LayerNorm per hidden layer, and length normalisation.
 
 `gelu` is "tanh" (the tanh approximation: Flax's `nn.gelu` default, so what the JAX reference
-code trains with) or "none" (exact erf GELU). On this project's CPU (torch 2.13, oneDNN) the erf
-form is the faster one, about 4x per call and 15 % per CoGHP update (benchmarks/results/
-train_throughput.md): pass `--set gelu='"none"'` where matching the reference's activation does
-not matter.
+code trains with) or "none" (exact erf GELU); they differ by at most 5e-4 (near |x| = 2.7). On
+this project's CPU (torch 2.13, oneDNN) the erf form is the faster one, about 4x per call
+(benchmarks/results/train_throughput.md). CoGHP defaults to "none" (`CoGHPConfig.gelu`); these
+classes default to "tanh", which the baselines use (their configs have no GELU field, so their
+saved runs rely on it).
 """
 from __future__ import annotations
 
@@ -95,5 +96,9 @@ class EnsembleMLP(nn.Module):
             if i < n_layers - 1:
                 x = nn.functional.gelu(x, approximate=self.gelu)
                 if self.ln_scales is not None:
-                    x = nn.functional.layer_norm(x, x.shape[-1:]) * self.ln_scales[i] + self.ln_shifts[i]
+                    # One LayerNorm per member with its own affine: one pass in the activation's dtype.
+                    # (A shared normalisation then `* scale + shift` takes two more passes, and with fp32
+                    # parameters promotes a bf16 activation to fp32 for the next matmul to cast back.)
+                    x = torch.stack([nn.functional.layer_norm(x[k], x.shape[-1:], self.ln_scales[i][k, 0],
+                                                              self.ln_shifts[i][k, 0]) for k in range(self.num)])
         return x
