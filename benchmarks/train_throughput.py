@@ -197,7 +197,8 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=50, help="per task (the evaluation protocol uses 50)")
     p.add_argument("--latency-samples", type=int, default=4000)
     p.add_argument("--gelu-variants", action="store_true",
-                   help="also time the pointmaze update with the exact erf GELU (gelu=none)")
+                   help="also time the pointmaze update with the tanh-approximate GELU (gelu=tanh, the JAX "
+                        "reference's; the default is the exact erf GELU)")
     p.add_argument("--skip", default="", help="comma-separated sections to skip: updates, eval, latency")
     p.add_argument("--out", help="write the markdown table here")
     args = p.parse_args()
@@ -212,7 +213,7 @@ def main() -> None:
             break
         modes = [("fp32", False, None), ("bf16", False, None)] + ([("bf16", True, None)] if args.compile else [])
         if args.gelu_variants and preset is POINTMAZE:
-            modes += [("fp32", False, "none"), ("bf16", False, "none")]
+            modes += [("fp32", False, "tanh"), ("bf16", False, "tanh")]
         for precision, comp, gelu in modes:
             sec, ref_sec, first = coghp_update(dict(preset, gelu=gelu) if gelu else preset, obs_dim, act_dim,
                                                precision, comp, args.iters, args.device, ref=ref_step)

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from coghp_core.agents.batch import to_device
 from coghp_core.errors import ConfigError
 from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
 from coghp_core.nets.mixer import CAUSAL_MIXERS, MixerBackbone
@@ -147,7 +148,8 @@ class ChainOfGoalsPolicy(nn.Module):
         steps = [self.tokens(e_o, e_g, gen_latents[:, :j]) for j in range(h + 1)]
         out = self.backbone(torch.cat(steps, dim=0)).view(h + 1, b, self.num_tokens, -1)
         # Step j reads the hidden state at slot j (position 2 + j); the action step at position H + 2.
-        picked = out[torch.arange(h + 1), :, 2 + torch.arange(h + 1)]  # (H + 1, B, F)
+        idx = torch.arange(h + 1, device=out.device)  # CPU indices would cost an H2D copy (a sync) on CUDA
+        picked = out[idx, :, 2 + idx]  # (H + 1, B, F)
         sub_means = self.subgoal_head(picked[:h]).transpose(0, 1) if h else picked.new_zeros(b, 0, e_o.shape[-1])
         return sub_means, self.action_head(picked[h])
 
@@ -213,7 +215,7 @@ class CoGHPAgent:
         return contextlib.nullcontext()
 
     def to_tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in batch.items()}
+        return to_device(batch, self.device)
 
     # ---- losses --------------------------------------------------------------------------
     def value_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from coghp_core.agents.batch import to_device
 from coghp_core.errors import ConfigError
 from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
 
@@ -129,7 +130,7 @@ class BaselineAgent:
         pass
 
     def to_tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        return {k: torch.as_tensor(v, dtype=torch.float32, device=self.device) for k, v in batch.items()}
+        return to_device(batch, self.device)
 
     def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, float]:
         b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)

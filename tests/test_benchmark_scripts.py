@@ -1,0 +1,32 @@
+"""The benchmark scripts run (tiny sizes on the CPU); their numbers are not asserted, their checks are."""
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+DEVICE_CHECK = Path(__file__).resolve().parents[1] / "benchmarks" / "device_check.py"
+
+
+def test_device_check_on_the_cpu_agrees_with_itself_and_reports_every_row(tmp_path):
+    out = tmp_path / "report.md"
+    proc = subprocess.run([sys.executable, str(DEVICE_CHECK), "--device", "cpu", "--small", "--updates", "2",
+                           "--check-steps", "2", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = out.read_text()
+    # The same seed and batches on the same device: bit-identical losses and parameters.
+    assert "max relative loss difference 0.00e+00, max parameter difference 0.00e+00" in text
+    rows = re.findall(r"\| (pointmaze|antmaze-giant) .*? \| (fp32|bf16) \| ([0-9.]+) \|", text)
+    assert [(a, b) for a, b, _ in rows] == [("pointmaze", "fp32"), ("pointmaze", "bf16"),
+                                            ("antmaze-giant", "fp32"), ("antmaze-giant", "bf16")]
+    assert all(float(rate) > 0 for _, _, rate in rows)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_device_check_without_a_gpu_says_so():
+    proc = subprocess.run([sys.executable, str(DEVICE_CHECK), "--device", "cuda"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode != 0
+    assert "no CUDA device visible" in proc.stderr
