@@ -96,9 +96,11 @@ def main() -> None:
     args = p.parse_args()
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         raise SystemExit("no CUDA device visible to torch: run this on the GPU machine (or pass --device cpu)")
-    name = torch.cuda.get_device_name(args.device) if args.device.startswith("cuda") else (platform.processor() or platform.machine())
+    cuda = args.device.startswith("cuda")
+    name = torch.cuda.get_device_name(args.device) if cuda else (platform.processor() or platform.machine())
     loss_diff, param_diff = correctness(args.device, args.check_steps, args.small)
-    lines = [f"Device: {args.device} ({name}), torch {torch.__version__}, {torch.get_num_threads()} CPU threads", "",
+    lines = [f"Device: {args.device} ({name}), torch {torch.__version__}, {torch.get_num_threads()} CPU threads",
+             "",
              f"Correctness, {args.check_steps} fp32 updates (TF32 off) vs the CPU: max relative loss difference "
              f"{loss_diff:.2e}, max parameter difference {param_diff:.2e} (relative to the largest parameter)", "",
              f"Speed, {args.updates} updates per row, one synchronisation at the end:", "",
@@ -109,7 +111,8 @@ def main() -> None:
             rate = speed(preset, obs_dim, act_dim, precision, args.device, args.updates, args.small)
             lines.append(f"| {label} | {precision} | {rate:.1f} |")
             print(lines[-1], flush=True)
-    lines += ["", f"Acting, `CoGHPAgent.act` at batch 50 (fp32), actions copied to the host: {act_ms(args.device, args.small):.2f} ms per call"]
+    ms = act_ms(args.device, args.small)
+    lines += ["", f"Acting, `CoGHPAgent.act` at batch 50 (fp32), actions copied to the host: {ms:.2f} ms per call"]
     text = "\n".join(lines)
     print(text)
     if args.out:

@@ -476,7 +476,7 @@ def noisy_subgoal_act_fn(agent, sigma: float, seed: int = 0):
     """
     import torch
 
-    gen = torch.Generator().manual_seed(seed)
+    gen = torch.Generator(device=agent.device).manual_seed(seed)
     dev = agent.device
 
     def noise(z):
@@ -485,14 +485,14 @@ def noisy_subgoal_act_fn(agent, sigma: float, seed: int = 0):
     @torch.inference_mode()
     def coghp_act(obs, goals):
         pol, h = agent.policy, agent.cfg.num_subgoals
-        with agent.autocast():
-            e_o, e_g = pol.embed(obs, goals, agent.value)
-            filled = e_o.new_zeros(obs.shape[0], 0, e_o.shape[-1])
-            for j in range(h):
-                z = noise(pol.subgoal_head(pol.backbone(pol.tokens(e_o, e_g, filled))[:, 2 + j]))
-                filled = torch.cat([filled, z.unsqueeze(1)], dim=1)
-            action = pol.action_head(pol.backbone(pol.tokens(e_o, e_g, filled))[:, 2 + h])
-        return {"actions": action.float().clamp(-1, 1)}
+        # fp32 whatever the training precision, like CoGHPAgent.act.
+        e_o, e_g = pol.embed(obs, goals, agent.value)
+        filled = e_o.new_zeros(obs.shape[0], 0, e_o.shape[-1])
+        for j in range(h):
+            z = noise(pol.subgoal_head(pol.backbone(pol.tokens(e_o, e_g, filled))[:, 2 + j]))
+            filled = torch.cat([filled, z.unsqueeze(1)], dim=1)
+        action = pol.action_head(pol.backbone(pol.tokens(e_o, e_g, filled))[:, 2 + h])
+        return {"actions": action.clamp(-1, 1)}
 
     def act(obs: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
         o = torch.as_tensor(obs, dtype=torch.float32, device=dev)

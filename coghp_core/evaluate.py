@@ -26,7 +26,7 @@ NUM_TASKS = 5
 
 def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
     """Wrap an agent's batched `act` as numpy in -> numpy out."""
-    gen = torch.Generator().manual_seed(seed)
+    gen = torch.Generator(device=agent.device).manual_seed(seed)  # sampling noise is drawn on the agent's device
 
     def act(obs: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
         out = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=agent.device),

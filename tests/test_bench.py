@@ -187,7 +187,9 @@ def test_subgoal_noise_act_fn_matches_act_at_zero_and_perturbs_the_chain():
     from coghp_core.agents import get_agent
 
     torch.manual_seed(0)
-    for name, kw in [("coghp", dict(hidden_dims=(16,), feature_dim=4, decoder_hidden_dims=(8,), num_subgoals=2)),
+    coghp_kw = dict(hidden_dims=(16,), feature_dim=4, decoder_hidden_dims=(8,), num_subgoals=2)
+    for name, kw in [("coghp", coghp_kw),
+                     ("coghp", dict(coghp_kw, precision="bf16")),  # acts in fp32 whatever it trained in
                      ("hiql", dict(actor_hidden_dims=(16,), value_hidden_dims=(16,), rep_dim=4, decoder_hidden_dims=(8,)))]:
         agent_cls, cfg_cls = get_agent(name)
         agent = agent_cls(2, 2, cfg_cls(**kw), seed=0)
