@@ -80,10 +80,7 @@ def fast_bf16(device: str) -> bool:
     run 5-7x faster than fp32; with AVX-512 BF16 alone the gain is small)."""
     if torch.device(device).type == "cuda":
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-    try:
-        return bool(torch.cpu._is_amx_tile_supported())
-    except AttributeError:  # a torch without the query: assume not
-        return False
+    return bool(torch.cpu.get_capabilities().get("amx_tile", False))
 
 
 def resolve_precision(requested: str, device: str) -> str:

@@ -253,9 +253,8 @@ class CoGHPAgent:
             if phi_goal is None or phi_near is None:
                 reps = self.value.phi(states, torch.cat([goals, goals.repeat(h, 1), nearest, nearest]))
             else:
-                reps = torch.cat([phi_goal, self.value.phi(torch.cat([sub_states, nxt]),
-                                                           torch.cat([goals.repeat(h, 1), nearest])).to(phi_goal.dtype)])
-                reps = torch.cat([reps[:bsz * (h + 1)], phi_near.to(reps.dtype), reps[bsz * (h + 1):]])
+                fresh = self.value.phi(torch.cat([sub_states, nxt]), torch.cat([goals.repeat(h, 1), nearest]))
+                reps = torch.cat([phi_goal, fresh[:h * bsz], phi_near, fresh[h * bsz:]])
             v = self.value.from_rep(states, reps).float().mean(dim=0)
         v_sg = v[:bsz]
         v_sub = v[bsz:bsz + h * bsz].view(h, bsz).T
