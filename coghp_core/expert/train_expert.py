@@ -27,8 +27,8 @@ from coghp_core.train import MetricsLog, StopFlag
 
 CHECKPOINT = "expert-checkpoint.pt"
 BUFFER_SIZE = 1_000_000  # OGBench's; fixed, so that a resumed run may extend --steps
-EVAL_SEED = 10_000
-EVAL_KEYS = ("eval_return", "eval_speed", "eval_length", "eval_fall_rate")  # evaluation episodes use seeds EVAL_SEED + episode, apart from training
+EVAL_SEED = 10_000  # evaluation episodes use seeds EVAL_SEED + episode, apart from training
+EVAL_KEYS = ("eval_return", "eval_speed", "eval_length", "eval_fall_rate")  # metrics.csv columns, every row
 
 
 def evaluate_expert(act, robot: str, episodes: int, seed: int = EVAL_SEED) -> dict[str, float]:
