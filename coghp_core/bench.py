@@ -538,7 +538,7 @@ def noisy_eval_main(argv: list[str]) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", required=True, help="suite TOML file (see benchmarks/suites/)")
-    p.add_argument("--out", help="results folder (default benchmarks/results/SUITE_NAME)")
+    p.add_argument("--out", help="results folder (default: benchmarks/results/SUITE_NAME)")
     p.add_argument("--jobs", type=int, default=1, help="cells run at the same time (local processes)")
     p.add_argument("--ray", dest="ray_address", metavar="ADDRESS",
                    help="run cells as Ray tasks on this cluster ('auto', 'ray://host:10001', or 'local')")

@@ -5,11 +5,20 @@ import argparse
 import importlib
 import sys
 
+from coghp_core import __version__
 from coghp_core.errors import CoGHPError
 
 # subcommand -> module that defines `add_arguments(parser)` and `run(args) -> int`.
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Show defaults and keep the modules' docstrings as written."""
+    """Show defaults (once: not where the help already names one, nor None/False/[]) and keep the
+    modules' docstrings as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if "(default" in text or d is None or d is False or d is argparse.SUPPRESS or d == []:
+            return text
+        return super()._get_help_string(action)
 
 
 SUBCOMMANDS = {
@@ -32,6 +41,7 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
         description="CoGHP (Chain-of-Goals Hierarchical Policy): offline goal-conditioned RL on OGBench "
         "data, from dataset generation to a ROS 2 controller.",
     )
+    parser.add_argument("--version", action="version", version=f"coghp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text,

@@ -136,7 +136,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_path", metavar="RUN_OR_CHECKPOINT", help="run directory or checkpoint.pt")
     p.add_argument("--episodes", type=int, default=50, help="episodes per task (OGBench's paper protocol: 50)")
     p.add_argument("--tasks", help="comma-separated evaluation task ids (default: 1,2,3,4,5)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (episode k of task t: seed + 1000 t + k)")
     p.add_argument("--temperature", type=float, default=0.0, help="0: deterministic (Gaussian means)")
     p.add_argument("--unbatched", action="store_true", help="one policy call per episode per step (for timing)")
     p.add_argument("--json", dest="json_out", help="write the results as JSON here")

@@ -177,7 +177,7 @@ def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> l
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train or coghp expert train")
-    p.add_argument("--out", help="output folder (default RUN/plots)")
+    p.add_argument("--out", help="output folder (default: RUN/plots)")
     p.add_argument("--tasks", default="1,2,3,4,5", help="evaluation tasks to draw rollouts for ('' for none)")
     p.add_argument("--every", type=int, default=100, help="draw the subgoal chain every N steps of the rollout")
 

@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from coghp_core import presets
-from coghp_core.agents import get_agent
+from coghp_core.agents import AGENTS, get_agent
 from coghp_core.checkpoint import (CHECKPOINT_NAME, atomic_write_text, build_agent, load_checkpoint,
                                    save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler, GoalSampling
@@ -253,24 +253,25 @@ def run_periodic_eval(agent, spec: TrainSpec, run: Path) -> None:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", dest="env_name", help="OGBench dataset name, e.g. pointmaze-medium-navigate-v0")
-    p.add_argument("--agent", default="coghp", help="agent to train")
+    p.add_argument("--agent", default="coghp", choices=list(AGENTS), metavar="AGENT",
+                   help=f"agent to train: {', '.join(AGENTS)}")
     p.add_argument("--preset", default="paper", help=f"hyperparameter preset: {', '.join(presets.PRESETS)} or none")
     p.add_argument("--steps", type=int, default=TrainSpec.steps, help="total gradient steps (the paper uses 1M)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seeds the networks' initialisation and the batch sampling")
     p.add_argument("--dataset-dir", default="data", help="folder with ENV.npz and ENV-val.npz (made by coghp datagen)")
-    p.add_argument("--out", help="run directory (default runs/ENV-AGENT-sSEED)")
+    p.add_argument("--out", help="run directory (default: runs/ENV-AGENT-sSEED)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set num_subgoals=2 --set backbone=transformer")
     p.add_argument("--resume", metavar="RUN", help="continue the run in RUN exactly where its checkpoint stopped")
-    p.add_argument("--log-every", type=int, default=100)
-    p.add_argument("--ckpt-every", type=int, default=5000)
+    p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
+    p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
     p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off)")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (cuda needs a CUDA build of torch)")
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
-                        "auto (default) picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
+                        "auto picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
                         "Acting and evaluation are always fp32.")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 

@@ -196,22 +196,23 @@ def _eval_and_save(out: Path, run: ExpertRun, episodes: int) -> dict[str, float]
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="expert_command", metavar="ACTION", required=True)
     t = sub.add_parser("train", help="train a locomotion expert with SAC (OGBench's recipe)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    t.add_argument("--robot", default="ant", choices=sorted(ROBOTS))
+                       formatter_class=p.formatter_class)
+    t.add_argument("--robot", default="ant", choices=sorted(ROBOTS), help="which robot to train")
     t.add_argument("--steps", type=int, default=400_000, help="environment steps (OGBench: 400 000)")
     t.add_argument("--out", type=Path, default=Path("runs/expert-ant"),
                    help="run directory; the expert itself is written to OUT/expert at every evaluation")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0, help="seeds the networks, the replay sampling and the env")
     t.add_argument("--seed-steps", type=int, default=10_000, help="initial uniform-random steps")
-    t.add_argument("--eval-every", type=int, default=50_000)
-    t.add_argument("--eval-episodes", type=int, default=10)
-    t.add_argument("--ckpt-every", type=int, default=20_000)
+    t.add_argument("--eval-every", type=int, default=50_000,
+                   help="evaluate (speed along the command, fall rate) and write OUT/expert every N steps")
+    t.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    t.add_argument("--ckpt-every", type=int, default=20_000, help="save the full training state every N steps")
     t.add_argument("--threads", type=int, default=1, help="torch threads (small networks: 1 is fastest)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     e = sub.add_parser("eval", help="evaluate an expert directory on its directional task",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=p.formatter_class)
     e.add_argument("expert", type=Path, help="a directory with expert.json (e.g. experts/ant or RUN/expert)")
-    e.add_argument("--episodes", type=int, default=10)
+    e.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
 
 
 def run(args: argparse.Namespace) -> int:
