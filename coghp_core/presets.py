@@ -1,11 +1,13 @@
 """Named hyperparameter presets per environment: the paper's table and the authors' published commands.
 
 `resolve(agent, env_name, preset)` returns config overrides. Presets:
-- "paper":   CoGHP hyperparameter table (navigation medium/large/giant, manipulation).
-- "authors": the authors' published training commands where they differ from the table
-             (pointmaze-giant H=3, lr 1e-5; cube-single feature_dim 32; cube-double/triple lr 3e-5).
-- "reference-code": "authors" plus the reference code's architecture (transposed causal mixer,
-             no LayerNorm in the mixer block), to measure the difference.
+- "paper":   CoGHP hyperparameter table (navigation medium/large/giant, manipulation), trained with
+             the paper's alternating update (value step, then policy step with V_psi frozen).
+- "authors": exactly the authors' released code and the commands of their README ("Reproducing the
+             main results"): per-env values, joint update (one Adam on the summed loss), subgoal loss
+             lambda_h = 1/k divided by H, transposed causal mixer, no LayerNorm in the mixer block,
+             tanh GELU, LayerNorm eps 1e-6, discount 0.99 everywhere. Only the envs of that README.
+             "reference-code" is an alias of it.
 - "ablation-*" (CoGHP only): the paper's appendix ablations on top of "paper" (see ABLATIONS).
 
 Baselines (gcbc, gcivl, gciql, qrl, crl, hiql) take OGBench's published per-environment
@@ -59,7 +61,40 @@ def parse_env(env_name: str) -> tuple[str, str | None]:
     return domain, size
 
 
+# The authors' released code: its defaults (H 1, k 25, feature_dim 32, goal "concat", lr 3e-4,
+# discount 0.99) and what every README command changes, keyed by (domain, size).
+_AUTHORS_CODE = dict(update_scheme="joint", subgoal_loss_mean=True, causal_mixer="transposed",
+                     mixer_layer_norm=False, gelu="tanh", layer_norm_eps=1e-6, discount=0.99)
+_AUTHORS_DEFAULT = dict(num_subgoals=1, subgoal_steps=25, feature_dim=32, goal_encoding="concat", lr=3e-4)
+_AUTHORS_README = {
+    ("pointmaze", "medium"): {},
+    ("pointmaze", "large"): dict(num_subgoals=1, subgoal_steps=50),
+    ("pointmaze", "giant"): dict(num_subgoals=3, subgoal_steps=50, feature_dim=32, lr=1e-5),
+    ("antmaze", "medium"): {},
+    ("antmaze", "large"): dict(num_subgoals=1, subgoal_steps=50, feature_dim=128),
+    ("antmaze", "giant"): dict(num_subgoals=2, subgoal_steps=50, feature_dim=128),
+    ("cube", "single"): dict(subgoal_steps=10, num_subgoals=1, goal_encoding="separate", feature_dim=32),
+    ("cube", "double"): dict(subgoal_steps=10, num_subgoals=1, goal_encoding="separate", feature_dim=128, lr=3e-5),
+    ("cube", "triple"): dict(subgoal_steps=10, num_subgoals=1, goal_encoding="separate", feature_dim=256, lr=3e-5),
+    ("scene", "play"): dict(subgoal_steps=10, num_subgoals=1, goal_encoding="separate", feature_dim=256),
+}
+
+
+def _coghp_authors(env_name: str) -> dict[str, Any]:
+    domain, size = parse_env(env_name)
+    key = (domain, size)  # ("scene", "play") for scene-play-v0
+    if key not in _AUTHORS_README:
+        known = ", ".join(f"{d}-{s}" for d, s in _AUTHORS_README)
+        raise ConfigError(f"the authors' README has no command for {env_name} (it has {known}); "
+                          "use --preset paper, or --preset none with --set key=value")
+    out = dict(_AUTHORS_DEFAULT, **_AUTHORS_README[key], **_AUTHORS_CODE)
+    out["subgoal_weight"] = 1.0 / out["subgoal_steps"]  # hard-coded 1/k in their subgoal loss
+    return out
+
+
 def _coghp(env_name: str, preset: str) -> dict[str, Any]:
+    if preset in ("authors", "reference-code"):
+        return _coghp_authors(env_name)
     domain, size = parse_env(env_name)
     if domain in NAVIGATION:
         if size not in _COGHP_NAV:
@@ -69,16 +104,7 @@ def _coghp(env_name: str, preset: str) -> dict[str, Any]:
         out = dict(_COGHP_MANIP)
     else:
         raise ConfigError(f"no CoGHP preset for environment {env_name!r}; pass --preset none and --set key=value")
-    if preset in ("authors", "reference-code"):
-        if domain == "pointmaze" and size == "giant":
-            out.update(num_subgoals=3, subgoal_steps=50, lr=1e-5)
-        if domain == "cube" and size == "single":
-            out.update(feature_dim=32)
-        if domain == "cube" and size in ("double", "triple"):
-            out.update(lr=3e-5)
-    if preset == "reference-code":
-        out.update(causal_mixer="transposed", mixer_layer_norm=False)
-    return out
+    return dict(out, update_scheme="alternating")
 
 
 def _baseline(agent: str, env_name: str) -> dict[str, Any]:

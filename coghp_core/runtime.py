@@ -58,7 +58,8 @@ class _PhiOnly(nn.Module):
 
     def __init__(self, obs_dim: int, cfg: CoGHPConfig):
         super().__init__()
-        self.goal_rep = Encoder(2 * obs_dim, cfg.hidden_dims, cfg.feature_dim, gelu=cfg.gelu)
+        self.goal_rep = Encoder(2 * obs_dim, cfg.hidden_dims, cfg.feature_dim, gelu=cfg.gelu,
+                                ln_eps=cfg.layer_norm_eps)
 
     def phi(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         return self.goal_rep(torch.cat([states, goals], dim=-1))
@@ -74,7 +75,8 @@ class _CoGHPActor:
         self.cfg = cfg
         self.phi = _PhiOnly(meta.obs_dim, cfg)
         self.policy = ChainOfGoalsPolicy(meta.obs_dim, meta.action_dim, cfg)
-        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, meta.obs_dim, gelu=cfg.gelu)
+        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, meta.obs_dim, gelu=cfg.gelu,
+                           ln_eps=cfg.layer_norm_eps)
         self.modules = {"goal_rep": self.phi.goal_rep, "policy": self.policy, "decoder": self.decoder}
 
     def __call__(self, obs, goal, temperature, gen):

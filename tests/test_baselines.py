@@ -236,7 +236,7 @@ def test_hiql_loss_is_ivl_plus_high_and_low_awr_plus_decoder():
     loss, info = agent.losses(b)
     value = agent.nets["value"]
     obs, nxt, lg, hg, ht = b["observations"], b["next_observations"], b["low_actor_goals"], b["actor_goals"], b["subgoal_targets"][:, 0]
-    expected = ivl_by_hand(value, agent.targets["value"], b, b["value_goals"], 0.99, 0.7)
+    expected = ivl_by_hand(value, agent.target_value, b, b["value_goals"], 0.99, 0.7)
     V = lambda s, g: value(s[None], g[None]).mean().item()  # noqa: E731  mean of the two heads
     with torch.no_grad():
         low_rep, tgt_rep = value.phi(obs, lg), value.phi(obs, ht)
@@ -273,20 +273,40 @@ def test_ddpg_bc_actor_loss_does_not_train_the_critic(agent_name, critic):
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.nets["actor"].parameters())
 
 
-def test_hiql_actors_do_not_train_phi_and_target_moves_by_tau():
-    agent = make("hiql")
+def test_hiql_actors_do_not_train_phi_and_target_moves_by_tau_towards_the_pre_step_heads():
+    agent = make("hiql", lr=0.05)  # a step large enough to tell pre- from post-step weights
+    perturb_targets(agent)
     b = batch(7)
     agent.opt.zero_grad()
     loss, _ = agent.losses(b)
     # Drop the value loss: what is left (actors, decoder) must not reach phi or the value heads.
     from coghp_core.agents.gcivl import ivl_value_loss
-    v_loss, _ = ivl_value_loss(agent.nets["value"], agent.targets["value"], b, b["value_goals"], 0.99, 0.7)
+    v_loss, _ = ivl_value_loss(agent.nets["value"], agent.target_value, b, b["value_goals"], 0.99, 0.7)
     (loss - v_loss).backward()
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in agent.nets["value"].parameters())
     before = [p.clone() for p in agent.targets.parameters()]
+    online = [p.clone() for p in agent.nets["value"].heads.parameters()]
     agent.update(b)
-    for t0, t1, o in zip(before, agent.targets.parameters(), agent.nets["value"].parameters()):
-        torch.testing.assert_close(t1, t0 + 0.005 * (o - t0))
+    assert not all(torch.equal(o, p) for o, p in zip(online, agent.nets["value"].heads.parameters()))
+    for t0, t1, o in zip(before, agent.targets.parameters(), online):  # OGBench: Polyak on pre-step weights
+        torch.testing.assert_close(t1, t0 + 0.005 * (o - t0), atol=1e-7, rtol=1e-6)
+
+
+def test_hiql_target_value_reads_the_online_phi_and_has_no_copy_of_it():
+    agent = make("hiql")
+    perturb_targets(agent)
+    b = batch(8)
+    s, g = b["observations"], b["value_goals"]
+    t0 = agent.target_value(s, g)
+    assert all("goal_rep" not in name for name, _ in agent.targets.named_parameters())
+    with torch.no_grad():
+        for p in agent.nets["value"].heads.parameters():  # the online heads do not enter the target
+            p.add_(1.0)
+    torch.testing.assert_close(agent.target_value(s, g), t0)
+    with torch.no_grad():
+        for p in agent.nets["value"].goal_rep.parameters():  # the online phi does
+            p.add_(0.1 * torch.randn_like(p))
+    assert not torch.allclose(agent.target_value(s, g), t0, atol=1e-4)
 
 
 def test_hiql_sampler_low_goals_clip_at_trajectory_end_high_targets_at_goal():

@@ -1,11 +1,12 @@
 """Tests that pin the CoGHP method (paper §4, Appendix A; DESIGN.md §4), not just shapes."""
+import copy
 import math
 
 import pytest
 import torch
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
-from coghp_core.errors import ConfigError
+from coghp_core.errors import CheckpointError, ConfigError
 from coghp_core.nets.mixer import CausalMixer, MixerBlock
 from coghp_core.nets.value import polyak_update
 
@@ -137,13 +138,14 @@ def test_value_loss_equals_hand_computed_expectile_loss():
     cfg = small_cfg()
     agent = CoGHPAgent(OBS, ACT, cfg, seed=1)
     with torch.no_grad():  # make target and online differ
-        for p in agent.target_value.parameters():
+        for p in agent.target_heads.parameters():
             p.add_(0.05 * torch.randn_like(p))
     b = batch(2)
     loss, _ = agent.value_loss(b)
-    with torch.no_grad():
-        nv = agent.target_value(b["next_observations"], b["value_goals"])
-        cv = agent.target_value(b["observations"], b["value_goals"])
+    with torch.no_grad():  # V_bar(s, phi([s; g])): target heads over the online phi (Eq. 9)
+        rep = lambda s: agent.value.phi(s, b["value_goals"])  # noqa: E731
+        nv = agent.target_heads(torch.cat([b["next_observations"], rep(b["next_observations"])], -1)).squeeze(-1)
+        cv = agent.target_heads(torch.cat([b["observations"], rep(b["observations"])], -1)).squeeze(-1)
         v = agent.value(b["observations"], b["value_goals"])
     total = 0.0
     for i in range(len(b["rewards"])):
@@ -243,38 +245,130 @@ def test_advantage_weights_are_clipped_at_100():
 
 # ---- updates ------------------------------------------------------------------------------------
 
-def test_value_step_leaves_policy_untouched_and_policy_step_leaves_value_heads_fixed():
+def snapshot(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def same(a: list[torch.Tensor], module: torch.nn.Module) -> bool:
+    return all(torch.equal(x, p) for x, p in zip(a, module.parameters()))
+
+
+def test_alternating_policy_step_leaves_all_of_the_value_function_bit_for_bit_unchanged():
+    agent = CoGHPAgent(OBS, ACT, small_cfg(update_scheme="alternating"), seed=0)
+    assert set(agent.optimizers) == {"value", "actor"}
+    seen = {}
+    actor_opt = agent.optimizers["actor"]
+    actor_opt.register_step_pre_hook(lambda *_: seen.update(phi=snapshot(agent.value.goal_rep),
+                                                            heads=snapshot(agent.value.heads),
+                                                            policy=snapshot(agent.policy)))
+
+    def after_actor_step(*_):
+        seen["phi_same"] = same(seen["phi"], agent.value.goal_rep)
+        seen["heads_same"] = same(seen["heads"], agent.value.heads)
+        seen["policy_moved"] = not same(seen["policy"], agent.policy)
+        seen["phi_grad_after_actor"] = [p.grad.clone() for p in agent.value.goal_rep.parameters()]
+
+    actor_opt.register_step_post_hook(after_actor_step)
+    agent.optimizers["value"].register_step_post_hook(
+        lambda *_: seen.update(phi_grad_after_value=[p.grad.clone() for p in agent.value.goal_rep.parameters()]))
+    phi0, pol0 = snapshot(agent.value.goal_rep), snapshot(agent.policy)
+    agent.update(batch(2))
+    assert seen["phi_same"] and seen["heads_same"] and seen["policy_moved"]
+    assert not same(phi0, agent.value.goal_rep)  # the value step did move phi
+    # No actor gradient reached phi: its .grad is still exactly the value step's.
+    assert all(torch.equal(a, b) for a, b in zip(seen["phi_grad_after_value"], seen["phi_grad_after_actor"]))
+    phi_ids = {id(p) for p in agent.value.parameters()}
+    assert not any(id(p) in phi_ids for g in actor_opt.param_groups for p in g["params"])
+    assert not same(pol0, agent.policy)
+
+
+def test_alternating_value_step_leaves_the_policy_untouched():
     agent = CoGHPAgent(OBS, ACT, small_cfg(), seed=0)
-    heads_before = [p.clone() for p in agent.value.heads.parameters()]
-    target_before = [p.clone() for p in agent.target_value.parameters()]
-    pol_before = [p.clone() for p in agent.policy.parameters()]
-    b = batch(2)
-    loss, _ = agent.value_loss(b)
-    agent.value_opt.zero_grad()
+    pol0 = snapshot(agent.policy)
+    loss, _ = agent.value_loss(batch(2))
     loss.backward()
     assert all(p.grad is None for p in agent.policy.parameters())
-    agent.value_opt.step()
-    assert all(torch.equal(a, b) for a, b in zip(pol_before, agent.policy.parameters()))
-    heads_after_value = [p.clone() for p in agent.value.heads.parameters()]
-    assert not all(torch.equal(a, b) for a, b in zip(heads_before, heads_after_value))
+    agent.optimizers["value"].step()
+    assert same(pol0, agent.policy)
+
+
+def test_joint_step_is_one_adam_step_on_the_summed_gradient_from_pre_step_parameters():
+    cfg = small_cfg(update_scheme="joint", lr=0.05)  # a step large enough to tell pre- from post-step weights
+    agent = CoGHPAgent(OBS, ACT, cfg, seed=0)
+    assert list(agent.optimizers) == ["joint"]
+    opt = agent.optimizers["joint"]
+    params = [p for g in opt.param_groups for p in g["params"]]
+    assert len(params) == len({id(p) for p in params})  # every parameter has exactly one optimiser state
+    everything = [*agent.value.parameters(), *agent.policy.parameters(), *agent.decoder.parameters()]
+    assert {id(p) for p in params} == {id(p) for p in everything}
+    b = batch(2)
+    v_loss, _ = agent.value_loss(b)
     a_loss, _ = agent.actor_loss(b)
-    agent.value_opt.zero_grad(set_to_none=True)
-    agent.actor_opt.zero_grad(set_to_none=True)
-    a_loss.backward()
-    assert all(p.grad is None for p in agent.value.heads.parameters())  # advantages come from a fixed value
-    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.value.goal_rep.parameters())
-    assert all(torch.equal(a, b) for a, b in zip(target_before, agent.target_value.parameters()))
+    phi = list(agent.value.goal_rep.parameters())
+    g_sum = torch.autograd.grad(v_loss + a_loss, phi, retain_graph=True)
+    g_value = torch.autograd.grad(v_loss, phi, retain_graph=True)
+    g_actor = torch.autograd.grad(a_loss, phi)
+    assert any(ga.abs().sum() > 0 for ga in g_actor)  # actor gradients reach phi under "joint"
+    for gs, gv, ga in zip(g_sum, g_value, g_actor):
+        torch.testing.assert_close(gs, gv + ga)
+    before = snapshot(agent.value.goal_rep)
+    heads0, target0 = snapshot(agent.value.heads), snapshot(agent.target_heads)
+    agent.update(b)
+    # Adam's first step: m_hat = g, v_hat = g^2, so the step is lr * g / (|g| + eps).
+    for p0, p1, g in zip(before, agent.value.goal_rep.parameters(), g_sum):
+        torch.testing.assert_close(p1, p0 - 0.05 * g / (g.abs() + 1e-8), atol=1e-6, rtol=1e-5)
+    # Polyak from the pre-step online heads.
+    for t0, t1, o in zip(target0, agent.target_heads.parameters(), heads0):
+        torch.testing.assert_close(t1, t0 + cfg.tau * (o - t0), atol=1e-7, rtol=1e-6)
+
+
+def test_target_value_reads_the_online_phi_and_holds_no_copy_of_it():
+    agent = CoGHPAgent(OBS, ACT, small_cfg(), seed=0)
+    b = batch(2)
+    loss0, _ = agent.value_loss(b)
+    assert not any(p is q for p in agent.target_heads.parameters() for q in agent.value.heads.parameters())
+    target = lambda: agent.value.target(agent.target_heads, b["observations"], b["value_goals"])  # noqa: E731
+    t0 = target()
+    with torch.no_grad():
+        for p in agent.value.heads.parameters():
+            p.add_(1.0)
+    torch.testing.assert_close(target(), t0)  # online heads are not the target
+    with torch.no_grad():
+        for p in agent.value.goal_rep.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    assert not torch.allclose(target(), t0, atol=1e-4)  # the online phi is
 
 
 def test_decoder_gets_no_gradient_into_the_policy_or_phi():
-    agent = CoGHPAgent(OBS, ACT, small_cfg(actor_grad_to_phi=False), seed=0)
-    b = batch(2)
-    with torch.no_grad():
-        lat = agent.value.phi(b["observations"].unsqueeze(1).expand(-1, 2, -1), b["subgoal_targets"])
-    dec_loss = (agent.decoder(lat.detach()) - b["subgoal_targets"]).square().sum(-1).mean()
-    dec_loss.backward()
-    assert all(p.grad is None for p in agent.policy.parameters())
-    assert all(p.grad is None for p in agent.value.parameters())
+    # Joint scheme: the only one where phi carries gradient in the actor loss, so a missing detach shows.
+    agent = CoGHPAgent(OBS, ACT, small_cfg(update_scheme="joint", subgoal_weight=0.0, action_weight=0.0), seed=0)
+    loss, info = agent.actor_loss(batch(2))
+    assert info["decoder/mse"] > 0
+    loss.backward()  # = the decoder loss (+ 0 x the others)
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in agent.value.parameters())
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in agent.policy.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.decoder.parameters())
+
+
+def test_subgoal_loss_mean_divides_the_summed_subgoal_loss_by_h():
+    b = batch(3)
+    summed = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=3), seed=0).actor_loss(b)[1]["subgoal/loss"]
+    mean = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=3, subgoal_loss_mean=True), seed=0).actor_loss(b)[1]["subgoal/loss"]
+    torch.testing.assert_close(mean * 3, summed)
+
+
+@pytest.mark.parametrize("scheme", ["alternating", "joint"])
+def test_checkpoint_round_trip_keeps_the_scheme_optimisers(scheme):
+    a = CoGHPAgent(OBS, ACT, small_cfg(update_scheme=scheme), seed=0)
+    a.update(batch(2))
+    b = CoGHPAgent(OBS, ACT, small_cfg(update_scheme=scheme), seed=1)
+    b.load_state_dict(copy.deepcopy(a.state_dict()))  # a checkpoint shares no tensor with the agent
+    a.update(batch(2, seed=1))
+    b.update(batch(2, seed=1))
+    assert same(snapshot(a.value), b.value) and same(snapshot(a.policy), b.policy)
+    other = "joint" if scheme == "alternating" else "alternating"
+    with pytest.raises(CheckpointError, match="update_scheme"):
+        CoGHPAgent(OBS, ACT, small_cfg(update_scheme=other), seed=0).load_state_dict(a.state_dict())
 
 
 def test_polyak_update_moves_target_by_tau():
@@ -282,9 +376,9 @@ def test_polyak_update_moves_target_by_tau():
     with torch.no_grad():
         for p in agent.value.parameters():
             p.add_(1.0)
-    before = [p.clone() for p in agent.target_value.parameters()]
-    polyak_update(agent.target_value, agent.value, 0.005)
-    for t0, t1, o in zip(before, agent.target_value.parameters(), agent.value.parameters()):
+    before = [p.clone() for p in agent.target_heads.parameters()]
+    polyak_update(agent.target_heads, agent.value.heads, 0.005)
+    for t0, t1, o in zip(before, agent.target_heads.parameters(), agent.value.heads.parameters()):
         torch.testing.assert_close(t1, t0 + 0.005 * (o - t0))
 
 
@@ -313,3 +407,5 @@ def test_config_rejects_unknown_values():
         small_cfg(num_subgoals=11).validate()
     with pytest.raises(ConfigError, match="unknown"):
         CoGHPConfig.from_dict({"num_subgoal": 2})
+    with pytest.raises(ConfigError, match="update_scheme"):
+        small_cfg(update_scheme="two-adam").validate()

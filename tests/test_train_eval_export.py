@@ -37,10 +37,10 @@ def test_resume_is_exact(tiny_pointmaze, tmp_path):
     resumed = train(TrainSpec(env_name=ENV, steps=8), resume=str(part), show_progress=False)
     assert torch.get_num_threads() == 1  # the run's own --threads, not the resuming call's default
     a, b = weights(straight), weights(resumed)
-    for module in ("value", "target_value", "policy", "decoder"):
+    for module in ("value", "target_heads", "policy", "decoder"):
         for k in a[module]:
             assert torch.equal(a[module][k], b[module][k]), f"{module}.{k} differs after resume"
-    assert a["actor_opt"]["state"][0]["step"] == b["actor_opt"]["state"][0]["step"]
+    assert a["optimizers"]["actor"]["state"][0]["step"] == b["optimizers"]["actor"]["state"][0]["step"]
     rows_a = list(csv.DictReader((straight / "metrics.csv").open()))
     rows_b = list(csv.DictReader((resumed / "metrics.csv").open()))
     assert [r["step"] for r in rows_a] == ["2", "4", "6", "8"]

@@ -8,16 +8,24 @@ step its advantage weight:
     subgoal i:  A^h = V(s_i, g) - V(s, g)         loss  -lambda_h * gamma_h^(i-1) * E[exp(beta A^h) log pi(phi([s; s_i]) | ...)]
     action:     A^l = V(s', s_1) - V(s, s_1)      loss  -lambda_l * E[exp(beta A^l) log pi(a | ...)]
 
-Training alternates a value step and a policy step (value fixed), with teacher forcing: the
-ground-truth latents phi([s; s_i]) fill the subgoal slots. A subgoal decoder (latent -> state,
-trained on detached latents) makes every generated subgoal visible in state space without
-changing behaviour.
+Teacher forcing: the ground-truth latents phi([s; s_i]) fill the subgoal slots. The target value
+is a Polyak copy of the value heads read through the online phi (Eq. 9). Two update schemes
+(`update_scheme`):
+
+    alternating (the paper, "first update V_psi, then fix the value function and train the policy"):
+        an Adam step on the value loss, then an Adam step on the policy losses with all of V_psi,
+        phi included, frozen: actor gradients never move phi.
+    joint (the authors' released code): one Adam over every parameter, one step on the summed
+        value and policy losses, everything computed from the pre-step parameters (Polyak too);
+        actor gradients reach phi through e_g and the teacher-forced tokens.
+
+A subgoal decoder (latent -> state, trained on detached latents) makes every generated subgoal
+visible in state space without changing behaviour.
 """
 from __future__ import annotations
 
 import contextlib
-import copy
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -25,7 +33,7 @@ import torch
 from torch import nn
 
 from coghp_core.agents.batch import to_device
-from coghp_core.errors import ConfigError
+from coghp_core.errors import CheckpointError, ConfigError
 from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
 from coghp_core.nets.mixer import CAUSAL_MIXERS, MixerBackbone
 from coghp_core.nets.mlp import MLP, Encoder
@@ -36,6 +44,7 @@ BACKBONES = ("mixer", "transformer")
 ORDERS = ("reverse", "forward")
 GOAL_ENCODINGS = ("concat", "separate")
 PRECISIONS = ("fp32", "bf16")
+UPDATE_SCHEMES = ("alternating", "joint")
 
 
 @dataclass
@@ -48,6 +57,7 @@ class CoGHPConfig:
     discount: float = 0.99  # 0.995 on giant mazes
     tau: float = 0.005  # Polyak rate of the target value
     expectile: float = 0.7
+    update_scheme: str = "alternating"  # "alternating" (the paper) | "joint" (the authors' code); see the module doc
     # Architecture.
     hidden_dims: tuple[int, ...] = (512, 512, 512)  # value, encoders and heads
     feature_dim: int = 32  # token width = phi / e_o / subgoal latent dimension
@@ -59,6 +69,7 @@ class CoGHPConfig:
     mixer_layer_norm: bool = True  # the paper's block; the reference code has none (False)
     goal_encoding: str = "concat"  # e_g = phi([s; g]) ("concat", navigation) or feature MLP of g ("separate")
     decoder_hidden_dims: tuple[int, ...] = (256, 256)
+    layer_norm_eps: float = 1e-5  # torch's default; Flax's, so the authors' code's, is 1e-6
     # GELU: "none" is the exact (erf) GELU of the paper's definition, and 4x faster per call here than
     # "tanh", the approximation (Flax's default, so the JAX reference code's); they differ by < 5e-4.
     gelu: str = "none"
@@ -71,9 +82,9 @@ class CoGHPConfig:
     action_alpha: float = 3.0  # beta for the action loss
     adv_clip: float = 100.0  # clip of exp(beta * A)
     subgoal_weight: float = 0.04  # lambda_h (= 1 / k in the paper's table)
+    subgoal_loss_mean: bool = False  # divide the summed subgoal loss by H (the authors' code); Eq. 8 sums
     subgoal_discount: float = 0.8  # gamma_h; the nearest subgoal has weight 1
     action_weight: float = 1.0  # lambda_l
-    actor_grad_to_phi: bool = True  # actor gradients reach phi through e_g and the teacher-forced tokens
     # Value goal sampling (actor goals are uniform future states of the trajectory).
     value_p_curgoal: float = 0.2
     value_p_trajgoal: float = 0.5
@@ -83,7 +94,8 @@ class CoGHPConfig:
 
     def validate(self) -> "CoGHPConfig":
         choices = {"gelu": ("tanh", "none"), "backbone": BACKBONES, "causal_mixer": CAUSAL_MIXERS,
-                   "generation_order": ORDERS, "goal_encoding": GOAL_ENCODINGS, "precision": PRECISIONS}
+                   "generation_order": ORDERS, "goal_encoding": GOAL_ENCODINGS, "precision": PRECISIONS,
+                   "update_scheme": UPDATE_SCHEMES}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
@@ -98,14 +110,17 @@ class CoGHPConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "CoGHPConfig":
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(d) - set(known))
-        if unknown:
-            raise ConfigError(f"unknown CoGHP config keys: {', '.join(unknown)}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        from coghp_core.config import from_dict  # the typed config base shared by every agent
+
+        values = {k: v for k, v in d.items() if k not in LEGACY_KEYS}
         # Runs saved before the `gelu` field existed were trained with the exact erf GELU.
         values.setdefault("gelu", "none")
-        return cls(**values).validate()
+        return from_dict(cls, values)
+
+
+# Keys of configs saved by earlier versions, ignored on load. `actor_grad_to_phi` belonged to the removed
+# two-optimiser update (phi in both a value and an actor Adam); acting is unaffected by it.
+LEGACY_KEYS = ("actor_grad_to_phi",)
 
 
 class ChainOfGoalsPolicy(nn.Module):
@@ -116,12 +131,13 @@ class ChainOfGoalsPolicy(nn.Module):
         f, h = cfg.feature_dim, cfg.num_subgoals
         self.cfg = cfg
         self.num_tokens = h + 3
-        self.state_encoder = Encoder(obs_dim, cfg.hidden_dims, f, gelu=cfg.gelu)  # e_o (and e_g for "separate")
+        self.state_encoder = Encoder(obs_dim, cfg.hidden_dims, f, gelu=cfg.gelu,
+                                     ln_eps=cfg.layer_norm_eps)  # e_o (and e_g for "separate")
         # z~_1..H slots in generation order, then z~_a.
         self.init_tokens = nn.Parameter(torch.randn(h + 1, f) * 0.1)
         if cfg.backbone == "mixer":
             self.backbone = MixerBackbone(self.num_tokens, f, cfg.num_mixer_blocks, cfg.mixer_hidden, cfg.mixer_hidden,
-                                          cfg.causal_mixer, cfg.mixer_layer_norm, cfg.gelu)
+                                          cfg.causal_mixer, cfg.mixer_layer_norm, cfg.gelu, cfg.layer_norm_eps)
         else:
             self.backbone = TransformerBackbone(self.num_tokens, f, cfg.transformer_layers)
         self.subgoal_head = GaussianHead(f, cfg.hidden_dims, f, cfg.gelu)
@@ -196,16 +212,19 @@ class CoGHPAgent:
         self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
         self.device = torch.device(device)
         self.value = GoalConditionedValue(obs_dim, cfg.feature_dim, cfg.hidden_dims, cfg.hidden_dims,
-                                          gelu=cfg.gelu).to(self.device)
-        self.target_value = copy.deepcopy(self.value).requires_grad_(False)
+                                          gelu=cfg.gelu, ln_eps=cfg.layer_norm_eps).to(self.device)
+        self.target_heads = self.value.target_heads()
         self.policy = ChainOfGoalsPolicy(obs_dim, action_dim, cfg).to(self.device)
-        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim, gelu=cfg.gelu).to(self.device)
+        self.decoder = MLP(cfg.feature_dim, cfg.decoder_hidden_dims, obs_dim, gelu=cfg.gelu,
+                           ln_eps=cfg.layer_norm_eps).to(self.device)
         # Fused Adam: one kernel per step instead of a dozen elementwise ops per parameter.
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=cfg.lr, fused=True)
-        actor_params = list(self.policy.parameters()) + list(self.decoder.parameters())
-        if cfg.actor_grad_to_phi:
-            actor_params += list(self.value.goal_rep.parameters())
-        self.actor_opt = torch.optim.Adam(actor_params, lr=cfg.lr, fused=True)
+        actor_params = [*self.policy.parameters(), *self.decoder.parameters()]
+        if cfg.update_scheme == "joint":
+            self.optimizers = {"joint": torch.optim.Adam([*self.value.parameters(), *actor_params], lr=cfg.lr,
+                                                         fused=True)}
+        else:
+            self.optimizers = {"value": torch.optim.Adam(self.value.parameters(), lr=cfg.lr, fused=True),
+                               "actor": torch.optim.Adam(actor_params, lr=cfg.lr, fused=True)}
         self.step = 0
 
     # ---- helpers -------------------------------------------------------------------------
@@ -217,21 +236,30 @@ class CoGHPAgent:
     def to_tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
         return to_device(batch, self.device)
 
+    @property
+    def actor_optimizer(self) -> torch.optim.Optimizer:
+        """The optimiser that steps the policy's parameters (the joint one under "joint")."""
+        return self.optimizers.get("actor") or self.optimizers["joint"]
+
     # ---- losses --------------------------------------------------------------------------
     def value_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """IVL expectile loss; the expectile weight uses the target network's advantage."""
-        n = b["observations"].shape[0]
-        g = self.cfg.discount
-        with torch.no_grad(), self.autocast():
-            # One target call for s' and s (same goals).
-            v_t = self.target_value(torch.cat([b["next_observations"], b["observations"]]),
-                                    torch.cat([b["value_goals"], b["value_goals"]])).float()
+        """IVL expectile loss; the expectile weight uses the target network's advantage.
+
+        Targets: the Polyak heads over the online phi (no gradient); phi([s; g]) is evaluated once and
+        shared by the online value (with gradient) and the target (detached).
+        """
+        obs, nxt, goals = b["observations"], b["next_observations"], b["value_goals"]
+        n, g = obs.shape[0], self.cfg.discount
+        with self.autocast():
+            rep = self.value.phi(obs, goals)
+            v = self.value.from_rep(obs, rep).float()
+            with torch.no_grad():
+                reps_t = torch.cat([self.value.phi(nxt, goals), rep.detach()])
+                v_t = self.value.target(self.target_heads, torch.cat([nxt, obs]), None, reps_t).float()
         next_v_t, cur_v_t = v_t[:, :n], v_t[:, n:]
         q = b["rewards"] + g * b["masks"] * next_v_t.min(dim=0).values
         adv = q - cur_v_t.mean(dim=0)
         q_heads = b["rewards"] + g * b["masks"] * next_v_t  # each head regresses its own target
-        with self.autocast():
-            v = self.value(b["observations"], b["value_goals"]).float()
         loss = expectile_loss(adv, q_heads - v, self.cfg.expectile).mean(dim=1).sum()
         return loss, {"value/loss": loss.detach(), "value/v_mean": v.detach().mean(), "value/v_min": v.detach().min()}
 
@@ -270,13 +298,16 @@ class CoGHPAgent:
         cfg = self.cfg
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         h = targets.shape[1]
+        # Under "alternating" V_psi (phi included) is fixed during the policy step; under "joint" actor
+        # gradients reach phi through e_g and the teacher-forced tokens, as in the authors' code.
+        phi_grad = contextlib.nullcontext() if cfg.update_scheme == "joint" else torch.no_grad()
         with self.autocast():
-            phi_grad = contextlib.nullcontext() if cfg.actor_grad_to_phi else torch.no_grad()
             with phi_grad:
                 latents = self.value.phi(obs.unsqueeze(1).expand(-1, h, -1), targets)  # (B, H, F) far->near
-            e_o, e_g = self.policy.embed(obs, goals, self.value)
-            if not cfg.actor_grad_to_phi:
-                e_g = e_g.detach()
+                e_g = self.value.phi(obs, goals) if cfg.goal_encoding == "concat" else None
+            e_o = self.policy.state_encoder(obs)
+            if e_g is None:
+                e_g = self.policy.state_encoder(goals)
             if cfg.teacher_forcing:
                 sub_gen, act_mean = self.policy.teacher_forced(e_o, e_g, to_generation_order(latents, cfg.generation_order))
             else:
@@ -297,6 +328,8 @@ class CoGHPAgent:
             logp_h = gaussian_log_prob(sub_means, target_lat)  # (B, H)
             per_step = -(w_h * logp_h).mean(dim=0)  # (H,) far->near
             sub_loss = cfg.subgoal_weight * (self.subgoal_weights() * per_step).sum()
+            if cfg.subgoal_loss_mean:
+                sub_loss = sub_loss / h
             info.update({"subgoal/loss": sub_loss.detach(), "subgoal/adv": adv_h.mean(),
                          "subgoal/mse": (sub_means.detach() - target_lat).square().sum(-1).mean()})
         w_l = torch.exp(cfg.action_alpha * adv_l).clamp(max=cfg.adv_clip)
@@ -309,17 +342,26 @@ class CoGHPAgent:
 
     # ---- update --------------------------------------------------------------------------
     def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """One value step then one policy step. Metrics stay 0-d tensors (no device sync per step)."""
+        """One update under `cfg.update_scheme`. Metrics stay 0-d tensors (no device sync per step)."""
         b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)
-        v_loss, info = self.value_loss(b)
-        self.value_opt.zero_grad(set_to_none=True)
-        v_loss.backward()
-        self.value_opt.step()
-        polyak_update(self.target_value, self.value, self.cfg.tau)
-        a_loss, a_info = self.actor_loss(b)
-        self.actor_opt.zero_grad(set_to_none=True)
-        a_loss.backward()
-        self.actor_opt.step()
+        opts = self.optimizers
+        if self.cfg.update_scheme == "joint":
+            v_loss, info = self.value_loss(b)
+            a_loss, a_info = self.actor_loss(b)
+            opts["joint"].zero_grad(set_to_none=True)
+            (v_loss + a_loss).backward()
+            polyak_update(self.target_heads, self.value.heads, self.cfg.tau)  # from the pre-step weights
+            opts["joint"].step()
+        else:
+            v_loss, info = self.value_loss(b)
+            opts["value"].zero_grad(set_to_none=True)
+            v_loss.backward()
+            opts["value"].step()
+            polyak_update(self.target_heads, self.value.heads, self.cfg.tau)
+            a_loss, a_info = self.actor_loss(b)
+            opts["actor"].zero_grad(set_to_none=True)
+            a_loss.backward()
+            opts["actor"].step()
         self.step += 1
         info.update(a_info)
         return info
@@ -340,20 +382,27 @@ class CoGHPAgent:
 
     # ---- state ---------------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:
-        return {"value": self.value, "target_value": self.target_value, "policy": self.policy, "decoder": self.decoder}
+        return {"value": self.value, "target_heads": self.target_heads, "policy": self.policy, "decoder": self.decoder}
 
     def state_dict(self) -> dict[str, Any]:
         state: dict[str, Any] = {k: m.state_dict() for k, m in self.modules().items()}
-        state["value_opt"] = self.value_opt.state_dict()
-        state["actor_opt"] = self.actor_opt.state_dict()
+        state["optimizers"] = {k: o.state_dict() for k, o in self.optimizers.items()}
         state["step"] = self.step
         return state
 
     def load_state_dict(self, state: dict[str, Any], with_optimizers: bool = True) -> None:
+        if "target_heads" not in state:
+            raise CheckpointError("checkpoint from the removed two-optimiser CoGHP update (it has a private phi "
+                                  "copy in its target): export or evaluate it with a checkout before 2026-12-15, "
+                                  "or retrain")
         for k, m in self.modules().items():
             m.load_state_dict(state[k])
         if with_optimizers:
-            self.value_opt.load_state_dict(state["value_opt"])
-            self.actor_opt.load_state_dict(state["actor_opt"])
+            saved = state["optimizers"]
+            if set(saved) != set(self.optimizers):
+                raise CheckpointError(f"checkpoint has optimisers {sorted(saved)} but update_scheme="
+                                      f"{self.cfg.update_scheme!r} needs {sorted(self.optimizers)}")
+            for k, o in self.optimizers.items():
+                o.load_state_dict(saved[k])
         self.step = int(state["step"])
 

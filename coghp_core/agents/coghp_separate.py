@@ -42,7 +42,7 @@ class CoGHPSeparateAgent(CoGHPAgent):
                  seed: int = 0):
         super().__init__(obs_dim, action_dim, cfg, device, seed)
         self.low_actor = GaussianHead(obs_dim + cfg.feature_dim, cfg.hidden_dims, action_dim, cfg.gelu).to(self.device)
-        self.actor_opt.add_param_group({"params": list(self.low_actor.parameters())})
+        self.actor_optimizer.add_param_group({"params": list(self.low_actor.parameters())})
 
     def actor_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, Any]]:
         loss, info = super().actor_loss(b)  # subgoal losses + decoder (+ 0 x the mixer's action loss)

@@ -102,7 +102,8 @@ class BaselineAgent:
     """Networks in `self.nets` (trained), target copies in `self.targets`; one Adam over `self.nets`.
 
     Subclasses build their networks in `build()` and define `losses(batch) -> (total, info)`,
-    `act(...)` and, if they have targets, `after_step()`.
+    `act(...)` and, if they have targets, `update_targets()`, which runs between the backward pass and
+    the optimiser step: Polyak averaging reads the pre-step online weights, as OGBench's agents do.
     """
 
     name = "baseline"
@@ -126,7 +127,7 @@ class BaselineAgent:
     def losses(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         raise NotImplementedError
 
-    def after_step(self) -> None:
+    def update_targets(self) -> None:
         pass
 
     def to_tensors(self, batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -137,8 +138,8 @@ class BaselineAgent:
         loss, info = self.losses(b)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
+        self.update_targets()
         self.opt.step()
-        self.after_step()
         self.step += 1
         info["total/loss"] = loss.item()
         return info

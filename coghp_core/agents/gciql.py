@@ -73,7 +73,7 @@ class GCIQLAgent(BaselineAgent):
                      "critic/q_mean": q.mean().item(), "actor/loss": a_loss.item()})
         return v_loss + q_loss + a_loss, info
 
-    def after_step(self) -> None:
+    def update_targets(self) -> None:
         polyak_update(self.targets["critic"], self.nets["critic"], self.cfg.tau)
 
     @torch.inference_mode()

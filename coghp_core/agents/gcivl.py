@@ -83,7 +83,7 @@ class GCIVLAgent(BaselineAgent):
                      "actor/mse": (mean - b["actions"]).square().mean().item()})
         return v_loss + a_loss, info
 
-    def after_step(self) -> None:
+    def update_targets(self) -> None:
         polyak_update(self.targets["value"], self.nets["value"], self.cfg.tau)
 
     @torch.inference_mode()

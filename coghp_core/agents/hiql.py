@@ -1,7 +1,8 @@
 """HIQL: hierarchical implicit Q-learning (OGBench's HIQL, in PyTorch).
 
-One value V(s, phi([s; g])) (two heads over [s, phi], Polyak target, IVL expectile loss) whose goal
-representation phi (length-normalised, `rep_dim`) is shared with both actors:
+One value V(s, phi([s; g])) (two heads over [s, phi], IVL expectile loss) whose goal representation
+phi (length-normalised, `rep_dim`) is shared with both actors. The target value is a Polyak copy of
+the heads only, read through the online phi (OGBench's HIQL keeps one phi):
 
     high level  pi_h(z | s, g)        on [s, g], predicts the latent z = phi([s; w]) of the subgoal
                                       w = s[min(t + k, g)];  A_h = V(w, g) - V(s, g)
@@ -17,7 +18,6 @@ N(0, sigma^2) to z before the low level reads it (the paper's "HIQL-noise" ablat
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,12 +71,12 @@ class HIQLAgent(BaselineAgent):
         self.nets["high_actor"] = GCActor(2 * o, cfg.actor_hidden_dims, cfg.rep_dim)
         self.nets["low_actor"] = GCActor(o + cfg.rep_dim, cfg.actor_hidden_dims, a)
         self.nets["decoder"] = MLP(cfg.rep_dim, cfg.decoder_hidden_dims, o)
-        self.targets["value"] = copy.deepcopy(self.nets["value"])
+        self.targets["value_heads"] = self.nets["value"].target_heads()
 
     def losses(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         cfg, value = self.cfg, self.nets["value"]
         obs, nxt = b["observations"], b["next_observations"]
-        v_loss, info = ivl_value_loss(value, self.targets["value"], b, b["value_goals"], cfg.discount, cfg.expectile)
+        v_loss, info = ivl_value_loss(value, self.target_value, b, b["value_goals"], cfg.discount, cfg.expectile)
         low_goals, high_goals, high_targets = b["low_actor_goals"], b["actor_goals"], b["subgoal_targets"][:, 0]
         with torch.no_grad():
             adv_l = value(nxt, low_goals).mean(0) - value(obs, low_goals).mean(0)
@@ -99,8 +99,12 @@ class HIQLAgent(BaselineAgent):
                      "high_actor/mse": (rep_mean - target_rep).square().mean().item(), "decoder/mse": dec_loss.item()})
         return v_loss + low_loss + high_loss + dec_loss, info
 
-    def after_step(self) -> None:
-        polyak_update(self.targets["value"], self.nets["value"], self.cfg.tau)
+    def target_value(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """V_bar(s, phi([s; g])): the Polyak heads over the online phi, (heads, N), no gradient."""
+        return self.nets["value"].target(self.targets["value_heads"], states, goals)
+
+    def update_targets(self) -> None:
+        polyak_update(self.targets["value_heads"], self.nets["value"].heads, self.cfg.tau)
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,

@@ -51,13 +51,13 @@ class MixerBlock(nn.Module):
     """x + causal(token_mlp(LN(x))) then + channel_mlp(LN(.)); `layer_norm=False` is the reference code's block."""
 
     def __init__(self, num_tokens: int, dim: int, token_hidden: int = 32, channel_hidden: int = 32,
-                 causal_mixer: str = "learnable", layer_norm: bool = True, gelu: str = "tanh"):
+                 causal_mixer: str = "learnable", layer_norm: bool = True, gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
-        self.norm1 = nn.LayerNorm(dim) if layer_norm else nn.Identity()
+        self.norm1 = nn.LayerNorm(dim, eps=ln_eps) if layer_norm else nn.Identity()
         self.token_mlp = nn.Sequential(init_linear(nn.Linear(num_tokens, token_hidden)), nn.GELU(approximate=gelu),
                                        init_linear(nn.Linear(token_hidden, num_tokens)))
         self.causal = CausalMixer(num_tokens, causal_mixer)
-        self.norm2 = nn.LayerNorm(dim) if layer_norm else nn.Identity()
+        self.norm2 = nn.LayerNorm(dim, eps=ln_eps) if layer_norm else nn.Identity()
         self.channel_mlp = nn.Sequential(init_linear(nn.Linear(dim, channel_hidden)), nn.GELU(approximate=gelu),
                                          init_linear(nn.Linear(channel_hidden, dim)))
 
@@ -70,10 +70,10 @@ class MixerBlock(nn.Module):
 class MixerBackbone(nn.Module):
     def __init__(self, num_tokens: int, dim: int, num_blocks: int = 1, token_hidden: int = 32,
                  channel_hidden: int = 32, causal_mixer: str = "learnable", layer_norm: bool = True,
-                 gelu: str = "tanh"):
+                 gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
         self.blocks = nn.Sequential(*[MixerBlock(num_tokens, dim, token_hidden, channel_hidden, causal_mixer, layer_norm,
-                                                 gelu)
+                                                 gelu, ln_eps)
                                       for _ in range(num_blocks)])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

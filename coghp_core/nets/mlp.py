@@ -28,7 +28,7 @@ def init_linear(layer: nn.Linear, scale: float = 1.0) -> nn.Linear:
 class MLP(nn.Module):
     def __init__(self, in_dim: int, hidden_dims: Sequence[int], out_dim: int | None = None,
                  layer_norm: bool = True, activate_final: bool = False, final_init_scale: float = 1.0,
-                 gelu: str = "tanh"):
+                 gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
         dims = [in_dim, *hidden_dims] + ([out_dim] if out_dim is not None else [])
         layers: list[nn.Module] = []
@@ -40,7 +40,7 @@ class MLP(nn.Module):
             if not last or activate_final:
                 layers.append(nn.GELU(approximate=gelu))
                 if layer_norm:
-                    layers.append(nn.LayerNorm(dims[i + 1]))
+                    layers.append(nn.LayerNorm(dims[i + 1], eps=ln_eps))
         self.net = nn.Sequential(*layers)
         self.out_dim = dims[-1]
 
@@ -57,9 +57,9 @@ class Encoder(nn.Module):
     """MLP followed by length normalisation: the goal representation phi and the feature MLP."""
 
     def __init__(self, in_dim: int, hidden_dims: Sequence[int], feature_dim: int, layer_norm: bool = True,
-                 gelu: str = "tanh"):
+                 gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
-        self.mlp = MLP(in_dim, hidden_dims, feature_dim, layer_norm=layer_norm, gelu=gelu)
+        self.mlp = MLP(in_dim, hidden_dims, feature_dim, layer_norm=layer_norm, gelu=gelu, ln_eps=ln_eps)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return length_normalize(self.mlp(x))
@@ -69,9 +69,9 @@ class EnsembleMLP(nn.Module):
     """`num` independent MLPs evaluated in one batched matmul per layer (value ensembles)."""
 
     def __init__(self, num: int, in_dim: int, hidden_dims: Sequence[int], out_dim: int, layer_norm: bool = True,
-                 gelu: str = "tanh"):
+                 gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
-        self.gelu = gelu
+        self.gelu, self.ln_eps = gelu, ln_eps
         dims = [in_dim, *hidden_dims, out_dim]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -100,5 +100,6 @@ class EnsembleMLP(nn.Module):
                     # (A shared normalisation then `* scale + shift` takes two more passes, and with fp32
                     # parameters promotes a bf16 activation to fp32 for the next matmul to cast back.)
                     x = torch.stack([nn.functional.layer_norm(x[k], x.shape[-1:], self.ln_scales[i][k, 0],
-                                                              self.ln_shifts[i][k, 0]) for k in range(self.num)])
+                                                              self.ln_shifts[i][k, 0], self.ln_eps)
+                                     for k in range(self.num)])
         return x
