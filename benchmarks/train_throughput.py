@@ -123,17 +123,15 @@ SHIPPED_POLICY = Path(__file__).resolve().parents[1] / "policies" / "pointmaze-m
 
 
 def _random_policy_dir(d: str) -> str:
-    from coghp_core.checkpoint import write_json
-    from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME, acting_state
-    from safetensors.torch import save_file
+    from coghp_core.export import acting_state
+    from coghp_core.policy_format import FORMAT_VERSION, PolicyMeta, write_policy
 
     agent = CoGHPAgent(2, 2, CoGHPConfig())
-    save_file(acting_state(agent), str(Path(d) / WEIGHTS_NAME))
-    write_json(Path(d) / META_NAME, {
-        "format_version": POLICY_FORMAT_VERSION, "env_name": "pointmaze-medium-navigate-v0", "obs_dim": 2,
-        "goal_dim": 2, "action_dim": 2, "num_subgoals": 1, "subgoal_steps": 25, "feature_dim": 32,
-        "action_low": [-1, -1], "action_high": [1, 1], "goal_template": [0.0, 0.0], "xy_indices": [0, 1],
-        "config": agent.cfg.to_dict()})
+    meta = PolicyMeta(
+        format_version=FORMAT_VERSION, agent="coghp", env_name="pointmaze-medium-navigate-v0", obs_dim=2, goal_dim=2,
+        action_dim=2, num_subgoals=1, subgoal_steps=25, feature_dim=32, action_low=(-1.0, -1.0),
+        action_high=(1.0, 1.0), goal_template=(0.0, 0.0), xy_indices=(0, 1), config=agent.cfg.to_dict())
+    write_policy(d, meta, acting_state(agent))
     return d
 
 

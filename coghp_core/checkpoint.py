@@ -1,9 +1,13 @@
-"""Checkpoints: atomic writes, and loads that never execute code (`torch.load(weights_only=True)`)."""
+"""Checkpoints: atomic writes, and loads that never execute code (`torch.load(weights_only=True)`),
+check every stored CRC (torch itself skips them, so a flipped byte would change Adam state silently)
+and refuse NaN or inf weights."""
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +45,22 @@ def write_json(path: Path, obj: Any) -> None:
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    payload = dict(payload, format_version=FORMAT_VERSION)
-    atomic_write_bytes(path, lambda f: torch.save(payload, f))
+    """Serialised in memory first, so a full disk is an OSError (ENOSPC) from the write, not a torch error."""
+    buf = io.BytesIO()
+    torch.save(dict(payload, format_version=FORMAT_VERSION), buf)
+    atomic_write_bytes(path, lambda f: f.write(buf.getbuffer()))
+
+
+def non_finite_tensor(tree: Any, prefix: str = "") -> str | None:
+    """The dotted name of the first floating tensor in a nested dict/list holding NaN or inf, or None."""
+    if isinstance(tree, torch.Tensor):
+        return (prefix or "tensor") if tree.is_floating_point() and not bool(torch.isfinite(tree).all()) else None
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree) if isinstance(tree, (list, tuple)) else ()
+    for key, value in items:
+        found = non_finite_tensor(value, f"{prefix}.{key}" if prefix else str(key))
+        if found:
+            return found
+    return None
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -57,8 +75,17 @@ def resolve_checkpoint(path: str | Path) -> Path:
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     p = resolve_checkpoint(path)
+    damaged = f"{p} is damaged (a stored CRC does not match): resume from another run or retrain"
     try:
-        payload = torch.load(p, map_location="cpu", weights_only=True)
+        data = p.read_bytes()
+        if zipfile.ZipFile(io.BytesIO(data)).testzip() is not None:
+            raise CheckpointError(damaged)
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except CheckpointError:
+        raise
+    except zipfile.BadZipFile as exc:  # ... or a CRC error raised while reading a member
+        raise CheckpointError(damaged if "CRC" in str(exc) else f"{p} is not a readable checkpoint (BadZipFile); "
+                              "it may be truncated or corrupt: resume from another run or retrain") from None
     except Exception as exc:  # truncated zip, pickle with code, random bytes...
         raise CheckpointError(f"{p} is not a readable checkpoint ({type(exc).__name__}); "
                               "it may be truncated or corrupt: resume from another run or retrain") from None
@@ -69,6 +96,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{p} is missing {', '.join(missing)}: not a coghp checkpoint")
     if payload["format_version"] != FORMAT_VERSION:
         raise CheckpointError(f"{p} has checkpoint format {payload['format_version']}, this coghp reads {FORMAT_VERSION}")
+    bad = non_finite_tensor(payload["state"])
+    if bad:
+        raise CheckpointError(f"{p} holds NaN or inf values ({bad}): the run diverged; retrain it (e.g. a lower lr)")
     return payload
 
 

@@ -15,3 +15,19 @@ class CheckpointError(CoGHPError):
 
 class ConfigError(CoGHPError):
     """An unknown preset, config key or value."""
+
+
+class RunError(CoGHPError):
+    """A run directory is missing, damaged, in use, or would be overwritten."""
+
+
+class TrainingDiverged(CoGHPError):
+    """A loss or parameter became NaN or inf; the last good checkpoint is kept."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A signal stopped a command after it saved its state; the CLI exits with 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum

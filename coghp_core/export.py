@@ -1,32 +1,34 @@
-"""Export a trained CoGHP run as a self-contained policy directory for deployment.
+"""Export a trained run as a self-contained policy directory for deployment.
 
 POLICY_DIR/weights.safetensors holds the acting networks only (for CoGHP: goal representation,
-policy, subgoal decoder; for the baselines: every network but the targets); POLICY_DIR/policy.json holds what a controller needs to use them: env name,
-dimensions, H, k, feature_dim, action bounds, the goal template that turns an (x, y) target into
-a full goal for navigation, the config, format version and the training commit. policy.json is
-written last, so a directory with it is complete. `coghp_core.runtime.Policy` loads it.
+policy, subgoal decoder; for the baselines: every network but the targets); POLICY_DIR/policy.json
+holds what a controller needs to use them (see `coghp_core.policy_format`, which owns the format)
+and POLICY_DIR/README.md is a short policy card: env, agent, preset, update scheme, steps, measured
+success if the run was evaluated at that step, and the commands that made it. The directory is built
+aside and renamed into place, so a failed export leaves the previous policy intact.
+`coghp_core.runtime.Policy` loads it; `coghp eval POLICY_DIR` and `coghp plot POLICY_DIR` use it.
 """
 from __future__ import annotations
 
 import argparse
+import csv
 import json
+import shlex
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from safetensors.torch import save as safetensors_save
 
-from coghp_core.checkpoint import atomic_write_bytes, build_agent, load_checkpoint, write_json
+from coghp_core.checkpoint import build_agent, load_checkpoint
+from coghp_core.errors import CheckpointError
+from coghp_core.policy_format import FORMAT_VERSION, PolicyMeta, write_policy
 from coghp_core.presets import NAVIGATION, parse_env
 
-POLICY_FORMAT_VERSION = 1
-WEIGHTS_NAME = "weights.safetensors"
-META_NAME = "policy.json"
 
-
-def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[float], list[float]]:
-    """(a full goal state, its x/y indices or None, action low, action high) read from the env itself.
+def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[float], list[float], int]:
+    """(a full goal state, its x/y indices or None, action low, action high, observation size) read
+    from the env itself.
 
     The template is evaluation task 1's goal state after a fully seeded reset (seed 0, as
     `reset_env` seeds it), so exporting twice gives the same template. Navigation: the robot's pose
@@ -41,9 +43,10 @@ def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[fl
     finally:
         np.random.set_state(saved)
     low, high = env.action_space.low.astype(float).tolist(), env.action_space.high.astype(float).tolist()
+    obs_size = int(np.prod(env.observation_space.shape))
     env.close()
     xy = [0, 1] if parse_env(env_name)[0] in NAVIGATION else None
-    return np.asarray(info["goal"], dtype=float).tolist(), xy, low, high
+    return np.asarray(info["goal"], dtype=float).tolist(), xy, low, high, obs_size
 
 
 def acting_modules(agent, agent_name: str) -> dict[str, Any]:
@@ -69,33 +72,93 @@ def subgoal_shape(agent, obs_dim: int) -> tuple[int, int]:
     return int(latents.shape[1]), int(latents.shape[2])
 
 
+def run_record(run_path: str | Path) -> dict[str, Any]:
+    """The run's config.json (spec, commit), or {} for a bare checkpoint file."""
+    run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
+    try:
+        return json.loads((run_dir / "config.json").read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return {}
+
+
+def measured_success(run_dir: Path, step: int) -> dict[str, Any] | None:
+    """Success per task measured at `step`: RUN/eval.json (`coghp eval RUN --json RUN/eval.json`) if it
+    evaluated this step, else RUN/eval.csv's row for it (`--eval-every`); None if neither did."""
+    try:
+        res = json.loads((run_dir / "eval.json").read_text())
+        if int(res.get("step", -1)) == step:
+            return {"tasks": {int(t): v["success"] for t, v in res["tasks"].items()}, "overall": res["overall"],
+                    "episodes": res["episodes_per_task"], "source": "eval.json"}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    try:
+        with (run_dir / "eval.csv").open() as f:
+            rows = [r for r in csv.DictReader(f) if r.get("step") == str(step)]
+        if rows:
+            row = rows[-1]
+            return {"tasks": {int(k[4:]): float(v) for k, v in row.items() if k.startswith("task")},
+                    "overall": float(row["overall"]), "episodes": None, "source": "eval.csv"}
+    except (OSError, ValueError, KeyError):
+        pass
+    return None
+
+
+def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path) -> str:
+    """README.md of a policy directory: what it is, how it was made and how well it did."""
+    prov = meta.provenance
+    lines = [f"# {meta.agent} policy for {meta.env_name}", "",
+             f"- env: {meta.env_name} (observation {meta.obs_dim}, action {meta.action_dim})",
+             f"- agent: {meta.agent}" + (f", H = {meta.num_subgoals} subgoals, k = {meta.subgoal_steps}"
+                                         if meta.num_subgoals else ""),
+             f"- preset: {prov.get('preset', 'unknown')}",
+             f"- update scheme: {meta.config.get('update_scheme', 'n/a (this agent has one update)')}",
+             f"- training steps: {meta.training_step}",
+             f"- training commit: {meta.training_commit}", ""]
+    if success:
+        episodes = f", {success['episodes']} episodes per task" if success["episodes"] else ""
+        lines += [f"Measured success at step {meta.training_step} ({success['source']}{episodes}):", "",
+                  "| task | success |", "|---|---|"]
+        lines += [f"| {t} | {100 * v:.1f} % |" for t, v in sorted(success["tasks"].items())]
+        lines += [f"| all | {100 * success['overall']:.1f} % |", ""]
+    else:
+        lines += ["Not evaluated at this step yet.", ""]
+    lines += ["Evaluate it (OGBench's protocol):", "", "```", f"coghp eval {shlex.quote(str(out))} --episodes 50", "```", "",
+              "Made with:", "", "```"]
+    if prov.get("train_command"):
+        lines.append(prov["train_command"])
+    lines += [prov.get("export_command", ""), "```", ""]
+    return "\n".join(lines)
+
+
 def export(run_path: str | Path, out_dir: str | Path) -> Path:
     """Write POLICY_DIR for the run (any agent); returns the directory."""
+    from coghp_core.train import train_command
+
     payload = load_checkpoint(run_path)
     agent = build_agent(payload, with_optimizers=False)
     env_name = payload["env_name"]
-    template, xy, low, high = goal_template(env_name)
+    template, xy, low, high, obs_size = goal_template(env_name)
+    if len(low) != payload["action_dim"] or obs_size != payload["obs_dim"]:
+        raise CheckpointError(f"{run_path} was trained on {payload['obs_dim']}-D observations and "
+                              f"{payload['action_dim']}-D actions, but {env_name} has {obs_size} and {len(low)}: "
+                              "its dataset does not belong to this env; retrain on data made for it")
     h, latent_dim = subgoal_shape(agent, payload["obs_dim"])
+    record = run_record(run_path)
+    spec = record.get("spec", {})
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / META_NAME).unlink(missing_ok=True)  # the directory is incomplete until policy.json is back
-    weights = safetensors_save(acting_state(agent, payload["agent"]))
-    atomic_write_bytes(out / WEIGHTS_NAME, lambda f: f.write(weights))
+    meta = PolicyMeta(
+        format_version=FORMAT_VERSION, agent=payload["agent"], env_name=env_name, obs_dim=payload["obs_dim"],
+        goal_dim=payload["obs_dim"], action_dim=payload["action_dim"], num_subgoals=h,
+        subgoal_steps=int(getattr(agent.cfg, "subgoal_steps", 0)), feature_dim=latent_dim,
+        action_low=tuple(low), action_high=tuple(high), goal_template=tuple(template),
+        xy_indices=tuple(xy) if xy else None, config=agent.cfg.to_dict(), training_step=int(payload["step"]),
+        training_commit=record.get("commit", "unknown"),
+        exported_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        provenance={"preset": spec.get("preset", "unknown"), "train_command": train_command(spec) if spec else "",
+                    "export_command": f"coghp export {shlex.quote(str(run_path))} --out {shlex.quote(str(out))}"})
     run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
-    commit = "unknown"
-    if (run_dir / "config.json").exists():
-        commit = json.loads((run_dir / "config.json").read_text()).get("commit", "unknown")
-    meta = {
-        "format_version": POLICY_FORMAT_VERSION, "agent": payload["agent"], "env_name": env_name,
-        "obs_dim": payload["obs_dim"], "goal_dim": payload["obs_dim"], "action_dim": payload["action_dim"],
-        "num_subgoals": h, "subgoal_steps": int(getattr(agent.cfg, "subgoal_steps", 0)), "feature_dim": latent_dim,
-        "action_low": low, "action_high": high,
-        "goal_template": template, "xy_indices": xy, "normalization": "none",
-        "subgoal_order": "far_to_near", "config": agent.cfg.to_dict(), "training_step": int(payload["step"]),
-        "training_commit": commit, "exported_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    write_json(out / META_NAME, meta)
-    return out
+    card = policy_card(meta, measured_success(run_dir, meta.training_step), out)
+    return write_policy(out, meta, acting_state(agent, payload["agent"]), card)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -10,7 +10,6 @@ show subgoals.
 """
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,27 +21,8 @@ from torch import nn
 
 from coghp_core.agents.coghp import ChainOfGoalsPolicy, CoGHPConfig, from_generation_order
 from coghp_core.errors import CheckpointError, CoGHPError
-from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME
 from coghp_core.nets.mlp import MLP, Encoder
-
-_META_FIELDS = ("env_name", "obs_dim", "goal_dim", "action_dim", "num_subgoals", "subgoal_steps", "feature_dim",
-                "action_low", "action_high", "goal_template", "xy_indices", "format_version")
-
-
-@dataclass(frozen=True)
-class PolicyMeta:
-    env_name: str
-    obs_dim: int
-    goal_dim: int
-    action_dim: int
-    num_subgoals: int
-    subgoal_steps: int
-    feature_dim: int
-    action_low: list[float]
-    action_high: list[float]
-    goal_template: list[float]
-    xy_indices: tuple[int, int] | None
-    format_version: int
+from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
 
 
 @dataclass(frozen=True)
@@ -276,12 +256,30 @@ class _AgentActor:
         return out["actions"], out["latents"], out["subgoals"]
 
 
+def _check_output_shapes(meta: PolicyMeta, actor: Actor) -> None:
+    """One probe forward: the networks must make what policy.json promises (H, feature_dim, action_dim)."""
+    zeros = torch.zeros(1, meta.obs_dim)
+    with torch.inference_mode():
+        action, latents, subgoals = actor(zeros, zeros, 0.0, torch.Generator())
+    h = meta.num_subgoals
+    checks = [("action_dim", meta.action_dim, action.shape[-1]), ("num_subgoals", h, subgoals.shape[1]),
+              ("feature_dim", meta.feature_dim, latents.shape[2] if h else meta.feature_dim)]
+    for name, promised, made in checks:
+        if promised != made:
+            raise CheckpointError(f"policy.json says {name} {promised}, its networks make {made}: "
+                                  "policy.json and the weights disagree; re-export the policy")
+
+
 class Policy:
     def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int = 1,
                  fast: bool = True, exact: bool = True):
         if num_threads > 0:
             torch.set_num_threads(num_threads)
         self.meta, self._actor = meta, actor
+        stray = sorted({k.split(".")[0] for k in state} - set(actor.modules))
+        if stray:
+            raise CheckpointError(f"policy weights hold networks {', '.join(stray)} that a {meta.agent} policy does "
+                                  "not have: weights and policy.json come from different exports; re-export")
         for prefix, module in actor.modules.items():
             sub = {k[len(prefix) + 1:]: v for k, v in state.items() if k.startswith(prefix + ".")}
             try:
@@ -289,6 +287,7 @@ class Policy:
             except RuntimeError as exc:
                 raise CheckpointError(f"policy weights do not match policy.json ({str(exc).splitlines()[0][:160]})") from None
             module.eval()
+        _check_output_shapes(meta, actor)
         # CoGHP acts through the flattened batch-1 forward unless asked not to (or its backbone has none).
         self._fast = None
         if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer":
@@ -315,38 +314,12 @@ class Policy:
         differently (actions moved by up to 4e-6 there). It toggles torch's global oneDNN flag
         for the duration of the call, so do not run other torch work on other threads meanwhile.
         """
-        from safetensors import SafetensorError
-        from safetensors.torch import load_file
-
-        p = Path(path)
-        meta_path, weights_path = p / META_NAME, p / WEIGHTS_NAME
-        if not meta_path.exists() or not weights_path.exists():
-            raise CheckpointError(f"{p} is not an exported policy (needs {META_NAME} and {WEIGHTS_NAME}); "
-                                  "make one with: coghp export RUN --out DIR")
+        meta, state = read_policy(path)
         try:
-            raw = json.loads(meta_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise CheckpointError(f"{meta_path} is not valid JSON ({exc.msg if hasattr(exc, 'msg') else exc}); re-export the policy") from None
-        missing = [k for k in (*_META_FIELDS, "config") if k not in raw]
-        if missing:
-            raise CheckpointError(f"{meta_path} lacks {', '.join(missing)}; re-export with this coghp version")
-        if raw["format_version"] != POLICY_FORMAT_VERSION:
-            raise CheckpointError(f"{p} has policy format {raw['format_version']}, this runtime reads {POLICY_FORMAT_VERSION}")
-        agent_name = raw.get("agent", "coghp")
-        try:
-            state = load_file(str(weights_path))
-        except (SafetensorError, OSError, ValueError) as exc:
-            raise CheckpointError(f"{weights_path} is corrupt or truncated ({exc}); re-export the policy") from None
-        xy = raw["xy_indices"]
-        meta = PolicyMeta(**{k: raw[k] for k in _META_FIELDS if k != "xy_indices"},
-                          xy_indices=tuple(xy) if xy is not None else None)
-        if len(meta.goal_template) != meta.goal_dim:
-            raise CheckpointError(f"{meta_path}: goal_template has {len(meta.goal_template)} values, goal_dim is {meta.goal_dim}")
-        try:
-            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(raw["config"])) if agent_name == "coghp"
-                     else _AgentActor(meta, agent_name, raw["config"]))
+            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if meta.agent == "coghp"
+                     else _AgentActor(meta, meta.agent, meta.config))
         except CoGHPError as exc:
-            raise CheckpointError(f"{meta_path}: {exc}") from None
+            raise CheckpointError(f"{Path(path) / META_NAME}: {exc}") from None
         return cls(meta, actor, state, num_threads, fast, exact)
 
     @property
@@ -395,3 +368,14 @@ class Policy:
         act = np.clip(action[0].numpy(), self._low, self._high).astype(np.float32)
         sub = subgoals[0].numpy().copy() if decode_subgoals else None
         return PolicyOutput(action=act, subgoals=sub, latents=latents[0].numpy().copy())
+
+    @torch.inference_mode()
+    def act_batch(self, observations: np.ndarray, goals: np.ndarray, temperature: float = 0.0,
+                  generator: torch.Generator | None = None) -> dict[str, np.ndarray]:
+        """Many control steps at once, through the eager networks (what `coghp eval POLICY_DIR` runs):
+        {"actions": (B, A) clipped to the bounds, "latents": (B, H, F), "subgoals": (B, H, obs_dim)}."""
+        obs = torch.as_tensor(np.asarray(observations, dtype=np.float32))
+        goal = torch.as_tensor(np.asarray(goals, dtype=np.float32))
+        action, latents, subgoals = self._actor(obs, goal, temperature, generator or self._gen)
+        return {"actions": np.clip(action.numpy(), self._low, self._high).astype(np.float32),
+                "latents": latents.numpy(), "subgoals": subgoals.numpy()}

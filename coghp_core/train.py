@@ -1,16 +1,21 @@
 """Train an agent on a locally generated OGBench dataset.
 
-Writes RUN/config.json, RUN/metrics.csv (losses every --log-every steps), RUN/checkpoint.pt
-(atomically, every --ckpt-every steps and at the end) and, with --eval-every, RUN/eval.csv.
-Ctrl-C stops after the current update and saves a checkpoint; `coghp train --resume RUN`
-continues exactly (same batches, optimiser state and step count) as if never stopped.
+Writes RUN/config.json, RUN/metrics.csv (losses every --log-every steps, appended and flushed as
+they come), TensorBoard event files in RUN (`tensorboard --logdir runs`; --no-tensorboard turns
+them off), RUN/checkpoint.pt (atomically, every --ckpt-every steps and at the end) and, with
+--eval-every, RUN/eval.csv. An existing run is never replaced without --overwrite, and one run
+has one writer at a time (RUN/.lock). Training stops at the first NaN or inf loss or weight with a
+one-line error and keeps the last good checkpoint. Ctrl-C stops after the current update, saves a
+checkpoint and exits 130; `coghp train --resume RUN` continues exactly (same batches, optimiser
+state and step count) as if never stopped.
 """
 from __future__ import annotations
 
 import argparse
-import csv
-import io
+import dataclasses
 import json
+import math
+import shlex
 import signal
 import subprocess
 import time
@@ -22,12 +27,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from coghp_core import config as typed_config
 from coghp_core import presets
 from coghp_core.agents import AGENTS, get_agent
-from coghp_core.checkpoint import (CHECKPOINT_NAME, atomic_write_text, build_agent, load_checkpoint,
+from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, load_checkpoint, non_finite_tensor,
                                    save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler, GoalSampling
-from coghp_core.errors import ConfigError
+from coghp_core.errors import ConfigError, Interrupted, RunError, TrainingDiverged
+from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
+
+DEFAULT_STEPS = 1_000_000  # the paper's budget
 
 
 @dataclass
@@ -35,7 +44,7 @@ class TrainSpec:
     env_name: str
     agent: str = "coghp"
     preset: str = "paper"
-    steps: int = 1_000_000
+    steps: int | None = None  # None: DEFAULT_STEPS for a new run, the run's own on --resume
     seed: int = 0
     dataset_dir: str = "data"
     out: str | None = None
@@ -44,13 +53,29 @@ class TrainSpec:
     ckpt_every: int = 5000
     eval_every: int = 0
     eval_episodes: int = 10
-    threads: int = 0  # 0: torch's default
+    threads: int | None = None  # None: torch's default for a new run, the run's own on --resume; 0: torch's default
     device: str = "cpu"
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
+    tensorboard: bool = True  # TensorBoard event files in the run directory
+
+    def validate(self) -> "TrainSpec":
+        for name, low in (("steps", 1), ("log_every", 1), ("ckpt_every", 1), ("eval_every", 0),
+                          ("eval_episodes", 1), ("threads", 0)):
+            value = getattr(self, name)
+            if value is not None and value < low:
+                raise ConfigError(f"--{name.replace('_', '-')} must be at least {low}, got {value}")
+        kind = self.device.split(":")[0]
+        if kind not in ("cpu", "cuda"):
+            raise ConfigError(f"--device {self.device!r} is not cpu or cuda")
+        if kind == "cuda" and not torch.cuda.is_available():
+            raise ConfigError(f"--device {self.device}: torch sees no CUDA GPU here (torch {torch.__version__}); "
+                              "use --device cpu or install a CUDA build of torch")
+        return self
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
-    """['num_subgoals=2', 'backbone=transformer'] -> {'num_subgoals': 2, 'backbone': 'transformer'}."""
+    """['num_subgoals=2', 'backbone=transformer'] -> {'num_subgoals': 2, 'backbone': 'transformer'}
+    (values are JSON where they parse as JSON, else strings; the config class checks their types)."""
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
@@ -62,6 +87,20 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
             value = raw
         out[key.strip()] = value
     return out
+
+
+def train_command(spec: dict[str, Any]) -> str:
+    """The `coghp train` command line that starts the run a (saved) spec describes."""
+    args = ["coghp", "train", "--env", spec["env_name"], "--agent", spec.get("agent", "coghp"),
+            "--preset", spec.get("preset", "paper"), "--steps", str(spec.get("steps") or DEFAULT_STEPS),
+            "--seed", str(spec.get("seed", 0)), "--dataset-dir", str(spec.get("dataset_dir", "data"))]
+    if spec.get("out"):
+        args += ["--out", str(spec["out"])]
+    for key, value in spec.get("overrides", {}).items():
+        args += ["--set", f"{key}={json.dumps(value)}"]
+    if spec.get("precision", "auto") != "auto":
+        args += ["--precision", spec["precision"]]
+    return shlex.join(args)
 
 
 def git_commit() -> str:
@@ -117,38 +156,12 @@ def sampler_for(cfg, dataset: dict[str, np.ndarray]) -> GoalSampler:
         subgoal_steps=getattr(cfg, "subgoal_steps", 1)))
 
 
-class MetricsLog:
-    """metrics.csv with a fixed header; on resume, rows past the checkpoint's step are dropped."""
-
-    def __init__(self, path: Path, resume_step: int | None):
-        self.path, self.fields, self.rows = path, None, []
-        if resume_step is not None and path.exists():
-            with path.open() as f:
-                reader = csv.DictReader(f)
-                self.fields = reader.fieldnames
-                self.rows = [r for r in reader if int(float(r["step"])) <= resume_step]
-        self.flush()
-
-    def append(self, row: dict[str, float]) -> None:
-        if self.fields is None:
-            self.fields = list(row)
-        self.rows.append({k: row.get(k, "") for k in self.fields})
-
-    def flush(self) -> None:
-        if self.fields is None:
-            return
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=self.fields)
-        writer.writeheader()
-        writer.writerows(self.rows)
-        atomic_write_text(self.path, buf.getvalue())
-
-
 class StopFlag:
     """Turns SIGINT/SIGTERM into a flag checked between updates, so no update is cut in half."""
 
     def __init__(self):
         self.stop = False
+        self.signum = 0
         self._old = {}
 
     def __enter__(self):
@@ -158,97 +171,220 @@ class StopFlag:
 
     def _handle(self, signum, frame):
         if self.stop:  # second Ctrl-C: give up at once
-            raise KeyboardInterrupt
-        self.stop = True
+            raise Interrupted(signum)
+        self.stop, self.signum = True, signum
 
     def __exit__(self, *exc):
         for sig, handler in self._old.items():
             signal.signal(sig, handler)
 
 
-def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True) -> Path:
+class FiniteGuard:
+    """Spots the first update whose losses are NaN or inf. On the CPU each update is checked at once;
+    on a GPU the first bad step is kept on the device and read at `check()` (log steps and before
+    every checkpoint), so training adds no host sync per update."""
+
+    def __init__(self, device: torch.device):
+        self.eager = device.type == "cpu"
+        self.first_bad = None if self.eager else torch.full((), -1, dtype=torch.long, device=device)
+        self.bad_step, self.bad_key = 0, ""
+
+    def observe(self, step: int, info: dict[str, Any]) -> None:
+        floats = {k: v for k, v in info.items() if not isinstance(v, torch.Tensor)}
+        for key, value in floats.items():
+            if not math.isfinite(value):
+                self.bad_step, self.bad_key = step, key
+                return
+        tensors = [v.detach().float().reshape(()) for v in info.values() if isinstance(v, torch.Tensor)]
+        if not tensors:
+            return
+        finite = torch.isfinite(torch.stack(tensors)).all()
+        if self.eager:
+            if not bool(finite):
+                self.bad_step = step
+                self.bad_key = next(k for k, v in info.items() if isinstance(v, torch.Tensor) and not bool(torch.isfinite(v).all()))
+        else:
+            self.first_bad = torch.where(~finite & (self.first_bad < 0), step, self.first_bad)
+
+    def check(self) -> tuple[int, str] | None:
+        """(step, loss name) of the first non-finite update seen, or None."""
+        if not self.bad_step and self.first_bad is not None and int(self.first_bad) >= 0:
+            self.bad_step, self.bad_key = int(self.first_bad), "a loss"
+        return (self.bad_step, self.bad_key) if self.bad_step else None
+
+
+def tensorboard_writer(run: Path, purge_step: int | None):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise ConfigError("TensorBoard logging needs the tensorboard package: `pip install -r requirements.txt`, "
+                          "or pass --no-tensorboard") from None
+    return SummaryWriter(log_dir=str(run), purge_step=purge_step)  # purge: a resume hides the lost steps
+
+
+def _read_run_config(run: Path) -> dict[str, Any]:
+    path = run / "config.json"
+    if not path.is_file():
+        raise RunError(f"no run at {run} (no config.json): pass --resume a directory made by coghp train")
+    try:
+        saved = json.loads(path.read_text())
+        spec = typed_config.from_dict(TrainSpec, saved["spec"])
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ConfigError) as exc:
+        raise RunError(f"{path} is damaged ({type(exc).__name__}: {str(exc)[:120]}); "
+                       "start the run again with --overwrite") from None
+    return dict(saved, spec=spec)
+
+
+def _refuse_existing(run: Path, overwrite: bool) -> None:
+    if run.exists() and not run.is_dir():
+        raise RunError(f"--out {run} is a file, not a directory: pass another --out")
+    existing = run_files(run)
+    if existing and not overwrite:
+        raise RunError(f"{run} already holds a run ({existing[0].name}): continue it with --resume {run}, "
+                       "replace it with --overwrite, or pass another --out")
+
+
+def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True, overwrite: bool = False) -> Path:
+    """Train (or with `resume`, continue) a run; returns its directory. Raises TrainingDiverged on
+    NaN/inf, RunError for a run in use or in the way, and Interrupted after a signal (state saved)."""
     from coghp_core.data.dataset import load as load_dataset
 
+    if resume and overwrite:
+        raise ConfigError("--resume continues a run and --overwrite replaces one: give one of them")
     if resume:
         run = Path(resume)
-        saved = json.loads((run / "config.json").read_text())
-        steps = spec.steps if spec.steps != TrainSpec.steps else saved["spec"]["steps"]
-        threads = spec.threads or saved["spec"].get("threads", 0)  # the run's own thread count unless overridden
-        spec = TrainSpec(**dict(saved["spec"], steps=steps, threads=threads))
-        payload = load_checkpoint(run / CHECKPOINT_NAME)
-        agent = build_agent(payload, spec.device)
-        cfg = agent.cfg
-        np_rng = np.random.default_rng()
-        np_rng.bit_generator.state = payload["np_rng"]
-        torch.set_rng_state(payload["torch_rng"])
-        elapsed = float(payload.get("wall_time", 0.0))
-    else:
-        cfg = make_config(spec)
-        run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
-        run.mkdir(parents=True, exist_ok=True)
-        agent = None
-        elapsed = 0.0
+        _read_run_config(run)  # a missing or damaged run is reported before the lock file is made
+        with RunLock(run):
+            own: TrainSpec = _read_run_config(run)["spec"]
+            spec = dataclasses.replace(own, steps=spec.steps or own.steps,
+                                       threads=own.threads if spec.threads is None else spec.threads,
+                                       tensorboard=own.tensorboard and spec.tensorboard).validate()
+            payload = load_checkpoint(run / CHECKPOINT_NAME)
+            agent = build_agent(payload, spec.device)
+            np_rng = np.random.default_rng()
+            np_rng.bit_generator.state = payload["np_rng"]
+            torch.set_rng_state(payload["torch_rng"])
+            if spec.threads:
+                torch.set_num_threads(spec.threads)
+            _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
+            return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
+                         resumed=True)
+    spec = dataclasses.replace(spec.validate(), steps=spec.steps or DEFAULT_STEPS)
+    cfg = make_config(spec)
+    run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
+    _refuse_existing(run, overwrite)  # before the dataset loads, so a mistake costs nothing
     if spec.threads:
         torch.set_num_threads(spec.threads)
     _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
-    obs_dim, action_dim = train_ds["observations"].shape[1], train_ds["actions"].shape[1]
-    if agent is None:
+    try:
+        run.mkdir(parents=True, exist_ok=True)  # only now that the dataset has loaded
+    except OSError as exc:
+        raise RunError(f"cannot create the run directory {run} ({exc.strerror}): pass another --out") from None
+    with RunLock(run):
+        _refuse_existing(run, overwrite)  # again under the lock: another writer may have started meanwhile
+        clear_run(run)
+        obs_dim, action_dim = train_ds["observations"].shape[1], train_ds["actions"].shape[1]
         agent_cls, _ = get_agent(spec.agent)
         agent = agent_cls(obs_dim, action_dim, cfg, device=spec.device, seed=spec.seed)
-        np_rng = np.random.default_rng(spec.seed)
-        write_json(run / "config.json", {"spec": spec.__dict__, "config": cfg.to_dict(), "obs_dim": obs_dim,
-                                         "action_dim": action_dim, "commit": git_commit(),
+        write_json(run / "config.json", {"spec": dataclasses.asdict(spec), "config": cfg.to_dict(),
+                                         "obs_dim": obs_dim, "action_dim": action_dim, "commit": git_commit(),
                                          "dataset_size": int(len(train_ds["observations"]))})
+        return _loop(spec, run, agent, np.random.default_rng(spec.seed), 0.0, train_ds, show_progress, resumed=False)
+
+
+def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapsed: float,
+          train_ds: dict[str, np.ndarray], show_progress: bool, resumed: bool) -> Path:
+    cfg = agent.cfg
+    obs_dim, action_dim = agent.obs_dim, agent.action_dim
     sampler = sampler_for(cfg, train_ds)
-    metrics = MetricsLog(run / "metrics.csv", agent.step if resume else None)
+    start_step = agent.step if resumed else None
+    metrics = MetricsLog(run / "metrics.csv", start_step)
+    evals = MetricsLog(run / "eval.csv", start_step)
+    writer = tensorboard_writer(run, start_step) if spec.tensorboard else None
+    guard = FiniteGuard(agent.device)
+    last_good = agent.step if resumed else None
+
+    def diverged(step: int, what: str) -> TrainingDiverged:
+        kept = (f"the last good checkpoint (step {last_good}) is kept in {run}" if last_good is not None
+                else "no checkpoint was saved before it")
+        return TrainingDiverged(f"training went non-finite at step {step} ({what}); {kept}. Lower the learning "
+                                "rate (--set lr=...) or check the dataset, then start again with --overwrite")
 
     def checkpoint() -> None:
+        nonlocal last_good
+        bad = guard.check()
+        if bad:
+            raise diverged(*bad)
+        state = agent.state_dict()
+        bad_weight = non_finite_tensor(state)
+        if bad_weight:
+            raise diverged(agent.step, f"weight {bad_weight}")
+        metrics.flush()  # rows first: a kill between the two never leaves a row behind the checkpoint
+        evals.flush()
         save_checkpoint(run / CHECKPOINT_NAME, {
             "agent": spec.agent, "env_name": spec.env_name, "config": cfg.to_dict(), "obs_dim": obs_dim,
-            "action_dim": action_dim, "state": agent.state_dict(), "step": agent.step,
+            "action_dim": action_dim, "state": state, "step": agent.step,
             "np_rng": np_rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "wall_time": elapsed})
-        metrics.flush()
+        last_good = agent.step
 
     precision = f" [{cfg.precision}]" if hasattr(cfg, "precision") else ""
     bar = tqdm(total=spec.steps, initial=agent.step, desc=f"train {spec.agent} {spec.env_name}{precision}",
-               disable=not show_progress, dynamic_ncols=True, unit="step")
+               disable=not show_progress, dynamic_ncols=True, unit="step")  # shows step/s and the ETA
     t_last, steps_last = time.perf_counter(), agent.step
-    with StopFlag() as flag:
-        while agent.step < spec.steps and not flag.stop:
-            t0 = time.perf_counter()
-            info = agent.update(sampler.sample(cfg.batch_size, np_rng))
-            elapsed += time.perf_counter() - t0
-            bar.update(1)
-            if agent.step % spec.log_every == 0 or agent.step == spec.steps:
-                info = {k: float(v) for k, v in info.items()}
-                now = time.perf_counter()
-                rate = (agent.step - steps_last) / max(now - t_last, 1e-9)
-                t_last, steps_last = now, agent.step
-                metrics.append({"step": agent.step, "train_time": round(elapsed, 3), "updates_per_s": round(rate, 2),
-                                **{k: round(v, 6) for k, v in info.items()}})
-                bar.set_postfix({k.split("/")[0][:3] + "_" + k.split("/")[1][:4]: f"{v:.3g}"
-                                 for k, v in info.items() if k.endswith("loss")})
-            if spec.eval_every and agent.step % spec.eval_every == 0:
-                run_periodic_eval(agent, spec, run)
-            if agent.step % spec.ckpt_every == 0:
-                checkpoint()
-    checkpoint()
-    bar.close()
+    try:
+        with StopFlag() as flag:
+            while agent.step < spec.steps and not flag.stop:
+                t0 = time.perf_counter()
+                info = agent.update(sampler.sample(cfg.batch_size, np_rng))
+                elapsed += time.perf_counter() - t0
+                guard.observe(agent.step, info)
+                bar.update(1)
+                if agent.step % spec.log_every == 0 or agent.step == spec.steps or guard.bad_step:
+                    bad = guard.check()
+                    if bad:
+                        raise diverged(*bad)
+                    info = {k: float(v) for k, v in info.items()}
+                    now = time.perf_counter()
+                    rate = (agent.step - steps_last) / max(now - t_last, 1e-9)
+                    t_last, steps_last = now, agent.step
+                    row = {"step": agent.step, "train_time": round(elapsed, 3), "updates_per_s": round(rate, 2),
+                           **{k: round(v, 6) for k, v in info.items()}}
+                    metrics.append(row)
+                    if writer is not None:
+                        for key, value in row.items():
+                            if key != "step":
+                                writer.add_scalar(key if "/" in key else f"speed/{key}", value, agent.step)
+                        writer.flush()
+                    bar.set_postfix({k.split("/")[0][:3] + "_" + k.split("/")[1][:4]: f"{v:.3g}"
+                                     for k, v in info.items() if k.endswith("loss")})
+                if spec.eval_every and agent.step % spec.eval_every == 0:
+                    run_periodic_eval(agent, spec, evals, writer)
+                if agent.step % spec.ckpt_every == 0:
+                    checkpoint()
+            checkpoint()
+    finally:
+        bar.close()
+        metrics.close()
+        evals.close()
+        if writer is not None:
+            writer.close()
     if flag.stop:
         print(f"stopped at step {agent.step}; checkpoint saved. Continue with: coghp train --resume {run}")
+        raise Interrupted(flag.signum)
     return run
 
 
-def run_periodic_eval(agent, spec: TrainSpec, run: Path) -> None:
+def run_periodic_eval(agent, spec: TrainSpec, log: MetricsLog, writer) -> None:
     from coghp_core.evaluate import evaluate
 
     result = evaluate(agent, spec.env_name, episodes=spec.eval_episodes, seed=spec.seed, show_progress=False)
-    path = run / "eval.csv"
-    new = not path.exists()
-    with path.open("a") as f:
-        if new:
-            f.write("step,overall," + ",".join(f"task{t}" for t in result["tasks"]) + "\n")
-        f.write(f"{agent.step},{result['overall']:.4f}," + ",".join(f"{v['success']:.4f}" for v in result["tasks"].values()) + "\n")
+    tasks = {f"task{t}": round(v["success"], 4) for t, v in result["tasks"].items()}
+    log.append({"step": agent.step, "overall": round(result["overall"], 4), **tasks})
+    if writer is not None:
+        writer.add_scalar("eval/overall", result["overall"], agent.step)
+        for key, value in tasks.items():
+            writer.add_scalar(f"eval/{key}", value, agent.step)
+        writer.flush()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -256,23 +392,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--agent", default="coghp", choices=list(AGENTS), metavar="AGENT",
                    help=f"agent to train: {', '.join(AGENTS)}")
     p.add_argument("--preset", default="paper", help=f"hyperparameter preset: {', '.join(presets.PRESETS)} or none")
-    p.add_argument("--steps", type=int, default=TrainSpec.steps, help="total gradient steps (the paper uses 1M)")
+    p.add_argument("--steps", type=int, help=f"total gradient steps, the paper's 1M (default: {DEFAULT_STEPS}); "
+                   "--resume keeps the run's own unless given")
     p.add_argument("--seed", type=int, default=0, help="seeds the networks' initialisation and the batch sampling")
     p.add_argument("--dataset-dir", default="data", help="folder with ENV.npz and ENV-val.npz (made by coghp datagen)")
     p.add_argument("--out", help="run directory (default: runs/ENV-AGENT-sSEED)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set num_subgoals=2 --set backbone=transformer")
     p.add_argument("--resume", metavar="RUN", help="continue the run in RUN exactly where its checkpoint stopped")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (without it, an existing run is never touched)")
     p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
     p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
     p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off)")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--threads", type=int, help="torch CPU threads, 0 for torch's default (default: 0); "
+                   "--resume keeps the run's own unless given")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (cuda needs a CUDA build of torch)")
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
                         "auto picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
                         "Acting and evaluation are always fp32.")
+    p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false",
+                   help="write no TensorBoard event files (metrics.csv is written either way)")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 
 
@@ -283,10 +425,10 @@ def run(args: argparse.Namespace) -> int:
                      seed=args.seed, dataset_dir=args.dataset_dir, out=args.out,
                      overrides=parse_overrides(args.overrides), log_every=args.log_every, ckpt_every=args.ckpt_every,
                      eval_every=args.eval_every, eval_episodes=args.eval_episodes, threads=args.threads,
-                     device=args.device, precision=args.precision)
+                     device=args.device, precision=args.precision, tensorboard=args.tensorboard)
     if args.print_config:
         print(json.dumps(make_config(spec).to_dict(), indent=2))
         return 0
-    out = train(spec, resume=args.resume)
+    out = train(spec, resume=args.resume, overwrite=args.overwrite)
     print(f"run saved in {out}")
     return 0

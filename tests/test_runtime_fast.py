@@ -4,8 +4,8 @@ import pytest
 import torch
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
-from coghp_core.checkpoint import write_json
-from coghp_core.export import META_NAME, POLICY_FORMAT_VERSION, WEIGHTS_NAME, acting_state
+from coghp_core.export import acting_state
+from coghp_core.policy_format import FORMAT_VERSION, PolicyMeta, write_policy
 from coghp_core.runtime import Policy
 
 SMALL = dict(hidden_dims=(32, 32), decoder_hidden_dims=(16,), feature_dim=8, mixer_hidden=8)
@@ -13,8 +13,6 @@ SMALL = dict(hidden_dims=(32, 32), decoder_hidden_dims=(16,), feature_dim=8, mix
 
 def make_policy_dir(path, obs_dim=3, action_dim=2, **cfg):
     """An exported CoGHP policy with every parameter randomised (LayerNorm affines included)."""
-    from safetensors.torch import save_file
-
     config = CoGHPConfig(**{**SMALL, **cfg})
     agent = CoGHPAgent(obs_dim, action_dim, config)
     gen = torch.Generator().manual_seed(1)
@@ -22,13 +20,12 @@ def make_policy_dir(path, obs_dim=3, action_dim=2, **cfg):
         for module in (agent.value, agent.policy, agent.decoder):
             for p in module.parameters():
                 p.add_(0.3 * torch.randn(p.shape, generator=gen))
-    path.mkdir(parents=True, exist_ok=True)
-    save_file(acting_state(agent), str(path / WEIGHTS_NAME))
-    write_json(path / META_NAME, {
-        "format_version": POLICY_FORMAT_VERSION, "env_name": "test", "obs_dim": obs_dim, "goal_dim": obs_dim,
-        "action_dim": action_dim, "num_subgoals": config.num_subgoals, "subgoal_steps": config.subgoal_steps,
-        "feature_dim": config.feature_dim, "action_low": [-1.0] * action_dim, "action_high": [1.0] * action_dim,
-        "goal_template": [0.0] * obs_dim, "xy_indices": None, "config": config.to_dict()})
+    meta = PolicyMeta(
+        format_version=FORMAT_VERSION, agent="coghp", env_name="test", obs_dim=obs_dim, goal_dim=obs_dim,
+        action_dim=action_dim, num_subgoals=config.num_subgoals, subgoal_steps=config.subgoal_steps,
+        feature_dim=config.feature_dim, action_low=(-1.0,) * action_dim, action_high=(1.0,) * action_dim,
+        goal_template=(0.0,) * obs_dim, xy_indices=None, config=config.to_dict())
+    write_policy(path, meta, acting_state(agent))
     return path, agent
 
 

@@ -155,7 +155,7 @@ def test_runtime_rejects_corrupt_weights(tiny_pointmaze, tmp_path):
     pol = export(run, tmp_path / "p")
     w = pol / "weights.safetensors"
     w.write_bytes(w.read_bytes()[:1000])
-    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+    with pytest.raises(CheckpointError, match="does not match the SHA-256"):
         Policy.load(pol)
 
 

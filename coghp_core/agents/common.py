@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, fields
 from typing import Any
 
 import numpy as np
@@ -19,12 +18,13 @@ import torch
 from torch import nn
 
 from coghp_core.agents.batch import to_device
+from coghp_core.config import TypedConfig
 from coghp_core.errors import ConfigError
 from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
 
 
-class ConfigMixin:
-    """validate / to_dict / from_dict for the baselines' dataclass configs."""
+class ConfigMixin(TypedConfig):
+    """The baselines' shared checks on top of the typed config base (typed `from_dict`, `to_dict`)."""
 
     def check(self) -> None:  # per-agent extra checks
         pass
@@ -39,18 +39,6 @@ class ConfigMixin:
             raise ConfigError(f"value goal probabilities must sum to 1, got {total}")
         self.check()
         return self
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]):
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"unknown {cls.__name__} keys: {', '.join(unknown)}")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**values).validate()
 
 
 @contextlib.contextmanager

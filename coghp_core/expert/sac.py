@@ -9,20 +9,20 @@ actor loss reads the critic and the critic target reads the actor without gradie
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from coghp_core.errors import ConfigError
+from coghp_core.config import TypedConfig
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 @dataclass
-class SACConfig:
+class SACConfig(TypedConfig):
     lr: float = 1e-4
     batch_size: int = 256
     actor_hidden_dims: tuple[int, ...] = (256, 256)
@@ -32,18 +32,6 @@ class SACConfig:
     target_entropy_multiplier: float = 0.5  # target entropy = -multiplier * dim(A)
     actor_fc_scale: float = 0.01  # variance-scaling factor of the actor's output layers
     num_critics: int = 2
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "SACConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ConfigError(f"unknown SAC config keys {sorted(unknown)}; known: {sorted(known)}")
-        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(**d)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
 
 def _variance_scaling_(w: torch.Tensor, scale: float, fan_in: int, fan_out: int) -> None:

@@ -23,7 +23,8 @@ from coghp_core.expert.locomotion import ROBOTS, get_env_state, make_xy_env, set
 from coghp_core.expert.policy import ExpertPolicy
 from coghp_core.expert.replay import ReplayBuffer
 from coghp_core.expert.sac import SAC, SACConfig
-from coghp_core.train import MetricsLog, StopFlag
+from coghp_core.rundir import MetricsLog
+from coghp_core.train import StopFlag
 
 CHECKPOINT = "expert-checkpoint.pt"
 BUFFER_SIZE = 1_000_000  # OGBench's; fixed, so that a resumed run may extend --steps
