@@ -1,36 +1,59 @@
 """Draw a run's learning curves and, for mazes, rollouts with their decoded subgoal chains (PNG).
 
-RUN/plots/curves.png: losses, value estimates and (if RUN/eval.csv exists) success over steps.
+RUN/plots/curves.png: every logged loss and value estimate over gradient steps (log scale where a
+curve spans two decades or more) and, if RUN/eval.csv exists, success per evaluation task.
 RUN/plots/rollout_task{i}.png (navigation: pointmaze, antmaze, humanoidmaze): the maze, the agent's
-path, the goal and, at a few moments, the decoded subgoal chain agent -> z_1 -> ... -> z_H -> goal
-(nearest blue, then green, farthest red, as in the paper's figure), all in the x, y plane (the
+path coloured by time, the goal and, every --every steps, the decoded subgoal chain
+agent -> z_1 -> ... -> z_H -> goal (the chain's line coloured by the same time scale; the
+subgoals in `coghp_core.palette`'s nearest-blue, green, farthest-red), all in the x, y plane (the
 first two state values; an ant's subgoals are full 29-value states, drawn at their x, y).
+A `coghp expert train` run gets RUN/plots/expert-curves.png instead.
 """
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from coghp_core.checkpoint import build_agent, load_checkpoint
+from coghp_core.palette import GOAL_COLOR, rgb01, subgoal_colors
 from coghp_core.presets import NAVIGATION, parse_env
 
+# Known metrics.csv columns: (panel title, y label). Others are drawn under their own name.
+PANELS: dict[str, tuple[str, str]] = {
+    "value/loss": ("value loss (expectile regression)", "loss"),
+    "value/v_mean": ("mean value estimate V(s, g)", "V (discounted, -1 per step to the goal)"),
+    "subgoal/loss": ("subgoal (high-level) AWR loss", "loss"),
+    "action/loss": ("action (low-level) AWR loss", "loss"),
+    "high_actor/loss": ("high-level actor AWR loss", "loss"),
+    "low_actor/loss": ("low-level actor AWR loss", "loss"),
+    "actor/loss": ("actor loss", "loss"),
+    "critic/loss": ("critic loss", "loss"),
+    "subgoal/mse": ("subgoal latent vs the data's, squared error", "squared L2 (latent units)"),
+    "action/mse": ("policy mean vs dataset action, squared error", "squared L2 (action units)"),
+    "decoder/mse": ("subgoal decoder reconstruction error", "squared L2 (state units)"),
+}
+SKIPPED = {"step", "train_time", "updates_per_s"}
+# Losses -E[min(exp(alpha A), 100) log pi] whose weights grow as the value function sharpens.
+AWR_LOSSES = {"subgoal/loss", "action/loss", "high_actor/loss", "low_actor/loss"}
+AWR_ACTOR_AGENTS = ("gcivl",)  # their "actor/loss" is AWR too (gciql, qrl, crl: DDPG+BC; gcbc: BC)
+AWR_NOTE = "AWR: weights exp(αA) grow as V sharpens,\nso this loss rises by design"
+LOG_SCALE_SPAN = 100.0  # a positive curve whose max/min reaches this is drawn on a log axis
+TASK_STYLES = [("tab:blue", "o", "-"), ("tab:orange", "s", "--"), ("tab:green", "^", "-."),
+               ("tab:red", "D", ":"), ("tab:purple", "v", "-")]
 
-def subgoal_colors(h: int) -> list[tuple[float, float, float]]:
-    """Nearest blue, then green, farthest red; interpolated for longer chains (near -> far order)."""
-    anchors = np.array([[0.12, 0.35, 0.95], [0.15, 0.7, 0.2], [0.9, 0.15, 0.15]])
-    if h <= 0:
-        return []
-    if h == 1:
-        return [tuple(anchors[0])]
-    t = np.linspace(0, 2, h)
-    out = []
-    for x in t:
-        i = min(int(x), 1)
-        out.append(tuple(anchors[i] + (x - i) * (anchors[i + 1] - anchors[i])))
-    return out
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -41,70 +64,158 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
 
 
+def _run_info(run: Path) -> dict[str, Any]:
+    """The run's spec from RUN/config.json (agent, env, preset, seed), or {} if there is none."""
+    try:
+        return json.loads((run / "config.json").read_text()).get("spec", {})
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def wants_log_scale(values: np.ndarray) -> bool:
+    """A curve that is positive and spans LOG_SCALE_SPAN (two decades) or more."""
+    v = values[np.isfinite(values)]
+    return len(v) > 1 and bool((v > 0).all()) and v.max() / v.min() >= LOG_SCALE_SPAN
+
+
+def _steps_axis(ax, label: str) -> None:
+    from matplotlib.ticker import EngFormatter
+
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+    ax.set_xlabel(label)
+    ax.grid(alpha=0.3)
+
+
+def plot_success(ax, ev: dict[str, np.ndarray], offset: float = 1.5) -> None:
+    """Overall and per-task success (%) over steps. Tasks get their own colour, marker and dash and are
+    nudged `offset` points apart so that tasks at the same rate stay visible; the legend sits outside."""
+    ax.plot(ev["step"], 100 * ev["overall"], "k-", lw=2.2, label="overall (mean of tasks)")
+    tasks = [k for k in ev if k.startswith("task")]
+    for i, key in enumerate(tasks):
+        color, marker, dash = TASK_STYLES[i % len(TASK_STYLES)]
+        nudge = (i - (len(tasks) - 1) / 2) * offset
+        ax.plot(ev["step"], 100 * ev[key] + nudge, color=color, marker=marker, ls=dash, lw=1, ms=4,
+                label=key.replace("task", "task "))
+    ax.set_ylim(-8, 108)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title("evaluation success per task")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, borderaxespad=0,
+              title=f"tasks nudged ±{offset:g} pt", title_fontsize=6)
+
+
+def _save(fig, path: Path) -> Path:
+    """Write a figure; bbox "tight" keeps legends placed beside or below their axes in the image."""
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
 def plot_curves(run: Path, out: Path) -> Path:
-    import matplotlib
+    return _save(curves_figure(run), out / "curves.png")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def curves_figure(run: Path):
+    """The figure of RUN/metrics.csv (and RUN/eval.csv): one panel per logged quantity."""
+    plt = _pyplot()
     m = _read_csv(run / "metrics.csv")
-    panels = [("value/loss", "value loss"), ("value/v_mean", "mean V"), ("action/loss", "action loss"),
-              ("subgoal/loss", "subgoal loss"), ("action/mse", "action MSE"), ("decoder/mse", "decoder MSE")]
-    panels = [p for p in panels if p[0] in m]
+    info = _run_info(run)
+    agent = info.get("agent", "")
+    awr = AWR_LOSSES | ({"actor/loss"} if agent in AWR_ACTOR_AGENTS else set())
+    keys = [k for k in PANELS if k in m] + [k for k in m if k not in PANELS and k not in SKIPPED
+                                            and not k.endswith(("/adv", "/v_min"))]
+    keys = [k for k in keys if np.isfinite(m[k]).any()]
     ev = _read_csv(run / "eval.csv") if (run / "eval.csv").exists() else {}
-    n = len(panels) + (1 if ev else 0)
+    n = len(keys) + (1 if ev else 0)
     cols = 3
-    fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4 * cols, 3 * ((n + cols - 1) // cols)), squeeze=False)
-    for ax, (key, title) in zip(axes.flat, panels):
+    rows = max(1, (n + cols - 1) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.3 * rows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        title, ylabel = PANELS.get(key, (key, key.split("/")[-1]))
         ax.plot(m["step"], m[key], lw=1)
-        ax.set_title(title)
-        ax.set_xlabel("step")
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel(ylabel, fontsize=8)
+        if wants_log_scale(m[key]):
+            ax.set_yscale("log")
+            ax.set_title(f"{title} (log scale)", fontsize=9)
+        if key in awr:
+            ax.text(0.02, 0.97, AWR_NOTE, transform=ax.transAxes, fontsize=6.5, va="top", color="0.3")
+        _steps_axis(ax, "gradient step")
     if ev:
-        ax = axes.flat[len(panels)]
-        ax.plot(ev["step"], 100 * ev["overall"], "k-o", label="overall")
-        for k in ev:
-            if k.startswith("task"):
-                ax.plot(ev["step"], 100 * ev[k], lw=0.8, alpha=0.6, label=k)
-        ax.set_ylim(-5, 105)
-        ax.set_title("success %")
-        ax.set_xlabel("step")
-        ax.legend(fontsize=7)
+        ax = axes.flat[len(keys)]
+        plot_success(ax, ev)
+        _steps_axis(ax, "gradient step")
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    fig.suptitle(run.name)
+    if info:
+        what = f"{info.get('agent', '?')} on {info.get('env_name', '?')}, preset {info.get('preset', '?')}, seed {info.get('seed', '?')}"
+    else:
+        what = run.name
+    last = int(m["step"][-1]) if "step" in m and len(m["step"]) else 0
+    fig.suptitle(f"Training curves: {what} ({last:,} updates)")
     fig.tight_layout()
-    path = out / "curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig
+
+
+def _expert_final_eval(run: Path) -> dict[str, Any] | None:
+    """The saved expert's own evaluation (expert.json) where metrics.csv has no eval columns (older runs)."""
+    for meta in (run / "expert" / "expert.json", run.parent / "expert.json"):
+        if meta.is_file():
+            try:
+                data = json.loads(meta.read_text())
+            except json.JSONDecodeError:
+                continue
+            if "eval_speed" in data:
+                return data
+    return None
 
 
 def plot_expert_curves(run: Path, out: Path) -> Path:
-    """A `coghp expert train` run: return, speed along the command, temperature, entropy, critic loss."""
-    import matplotlib
+    return _save(expert_figure(run), out / "expert-curves.png")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def expert_figure(run: Path):
+    """A `coghp expert train` run: return, speed along the command, fall rate, temperature, entropy, critic loss."""
+    plt = _pyplot()
     m = _read_csv(run / "metrics.csv")
-    panels = [("train_return", "training return (last 10 episodes)"),
-              ("eval_speed", "eval speed along the command (m/s)"), ("eval_fall_rate", "eval falls (fraction)"),
-              ("alpha", "temperature alpha"), ("entropy", "policy entropy"), ("critic_loss", "critic loss")]
-    panels = [p for p in panels if p[0] in m and np.isfinite(m[p[0]]).any()]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), squeeze=False)
-    for ax, (key, title) in zip(axes.flat, panels):
-        ok = np.isfinite(m[key])
-        ax.plot(m["step"][ok], m[key][ok], "-o" if key.startswith("eval") else "-", lw=1, ms=3)
+    final = _expert_final_eval(run)
+    last = int(np.nanmax(m["step"])) if "step" in m and len(m["step"]) else 0
+    panels = [("train_return", "training return (last 10 episodes)", "return"),
+              ("eval_speed", "evaluation speed along the commanded direction", "speed (m/s)"),
+              ("eval_fall_rate", "evaluation falls", "episodes that fell (%)"),
+              ("alpha", "SAC temperature α", "α"), ("entropy", "policy entropy", "entropy (nats)"),
+              ("critic_loss", "critic loss", "loss")]
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), squeeze=False)
+    for ax, (key, title, ylabel) in zip(axes.flat, panels):
+        scale = 100.0 if key == "eval_fall_rate" else 1.0
+        ok = np.isfinite(m[key]) if key in m else np.zeros(0, dtype=bool)
+        if ok.any():
+            ax.plot(m["step"][ok], scale * m[key][ok], "-o" if key.startswith("eval") else "-", lw=1, ms=3)
+            if wants_log_scale(m[key][ok]):
+                ax.set_yscale("log")
+                title += " (log scale)"
+        elif key.startswith("eval") and final is not None:
+            ax.plot([final["train_steps"]], [scale * final[key]], "o", ms=7, color="tab:blue")
+            ax.text(0.03, 0.95, "only the saved expert's evaluation\n(this run's metrics.csv predates the column)",
+                    transform=ax.transAxes, fontsize=7, va="top", color="0.3")
+        else:
+            ax.text(0.5, 0.5, f"{key} was not recorded", transform=ax.transAxes, ha="center", color="0.4")
+        if key == "eval_fall_rate":
+            ax.set_ylim(-5, 105)
+        if last:
+            ax.set_xlim(0, 1.03 * last)  # every panel on the run's whole step range
         ax.set_title(title, fontsize=9)
-        ax.set_xlabel("environment step")
-    for ax in list(axes.flat)[len(panels):]:
-        ax.axis("off")
-    fig.suptitle(f"SAC expert: {run.name}")
+        ax.set_ylabel(ylabel, fontsize=8)
+        _steps_axis(ax, "environment step")
+    fig.suptitle(f"SAC locomotion expert ({_expert_robot(run)}), {last:,} environment steps: {run}")
     fig.tight_layout()
-    path = out / "expert-curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return fig
+
+
+def _expert_robot(run: Path) -> str:
+    try:
+        return str(json.loads((run / "config.json").read_text()).get("robot", "?"))
+    except (OSError, json.JSONDecodeError):
+        return "?"
 
 
 def draw_maze(ax, env) -> None:
@@ -131,12 +242,39 @@ def chain_xy(trace: dict[str, np.ndarray], t: int) -> np.ndarray:
     return np.concatenate([trace["observations"][t, XY][None], subs[::-1, XY], trace["goal"][XY][None]])
 
 
+def draw_rollout(ax, env, trace: dict[str, np.ndarray], every: int, cmap: str = "viridis"):
+    """The maze, the path coloured by step, and every `every` steps the subgoal chain (line in the
+    step's colour, z_i in the palette's colours). Returns the mappable for a colour bar."""
+    from matplotlib import colormaps
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
+
+    draw_maze(ax, env)
+    xy = trace["observations"][:, XY]
+    steps = len(xy) - 1
+    norm = Normalize(0, max(steps, 1))
+    colormap = colormaps[cmap]
+    segments = np.stack([xy[:-1], xy[1:]], axis=1)
+    path = LineCollection(segments, cmap=colormap, norm=norm, lw=2.0, label="agent path")
+    path.set_array(np.arange(len(segments)))
+    ax.add_collection(path)
+    ax.plot(*xy[0], "o", color="white", mec="k", ms=8, ls="", label="start", zorder=4)
+    ax.plot(*trace["goal"][XY], marker="*", color=rgb01(GOAL_COLOR), mec="k", ms=18, ls="", label="goal", zorder=4)
+    h = trace["subgoals"].shape[1]  # (T, H, obs_dim), far -> near
+    colors = [rgb01(c) for c in subgoal_colors(h)]  # near -> far
+    for t in range(0, len(trace["subgoals"]), max(1, every)):
+        chain = chain_xy(trace, t)
+        ax.plot(chain[:, 0], chain[:, 1], color=colormap(norm(t)), lw=1.0, ls="--", zorder=3)
+        for i in range(h):
+            name = f"z_{i + 1}" + (" (nearest)" if i == 0 and h > 1 else " (farthest)" if i == h - 1 and h > 1 else "")
+            ax.plot(*chain[1 + i], "o", color=colors[i], ms=6, mec="k", mew=0.5, zorder=5,
+                    label=name if t == 0 else None)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return path
+
+
 def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from coghp_core.envs import make_env
     from coghp_core.evaluate import evaluate
 
@@ -149,30 +287,36 @@ def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> l
     env = make_env(env_name)
     paths = []
     for task_id, trace in res["traces"].items():
-        fig, ax = plt.subplots(figsize=(6, 6))
-        draw_maze(ax, env)
-        xy = trace["observations"][:, XY]
-        ax.plot(xy[:, 0], xy[:, 1], color="0.1", lw=1.2, label="agent path")
-        ax.plot(*xy[0], "ko", ms=7, label="start")
-        ax.plot(*trace["goal"][XY], marker="*", color="gold", mec="k", ms=18, ls="", label="goal")
-        h = trace["subgoals"].shape[1]  # (T, H, obs_dim), far -> near
-        colors = subgoal_colors(h)  # near -> far
-        for t in range(0, len(trace["subgoals"]), every):
-            chain = chain_xy(trace, t)
-            ax.plot(chain[:, 0], chain[:, 1], color="0.5", lw=0.7, ls="--")
-            for i in range(h):
-                ax.plot(*chain[1 + i], "o", color=colors[i], ms=6, mec="k", mew=0.4,
-                        label=f"z_{i + 1}" if t == 0 else None)
-        success = res["tasks"][task_id]["success"] > 0
-        ax.set_title(f"{env_name} task {task_id}: {'success' if success else 'failure'} (step {payload['step']})")
-        ax.legend(loc="upper right", fontsize=7)
-        fig.tight_layout()
-        path = out / f"rollout_task{task_id}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        fig = rollout_figure(env, trace, every, title=(
+            f"{payload['agent']} on {env_name}, task {task_id}: "
+            + (f"reached the goal in {len(trace['actions'])} steps" if res["tasks"][task_id]["success"] > 0
+               else f"did not reach the goal ({len(trace['actions'])} steps)")
+            + f"\npolicy after {payload['step']:,} updates; subgoal chain every {every} steps"))
+        paths.append(_save(fig, out / f"rollout_task{task_id}.png"))
     env.close()
     return paths
+
+
+def rollout_figure(env, trace: dict[str, np.ndarray], every: int, title: str):
+    """One recorded episode (`evaluate(..., record=True)`'s trace) drawn with a step colour bar."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.2, 6))
+    mappable = draw_rollout(ax, env, trace, every)
+    fig.colorbar(mappable, ax=ax, fraction=0.046, pad=0.03, label="environment step")
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=4, fontsize=7)
+    return fig
+
+
+def plot_run(run: Path, out: Path, tasks: list[int] | None, every: int = 100) -> list[Path]:
+    """Everything `coghp plot` draws for a run into `out`: the curves, then the rollouts of `tasks`."""
+    out.mkdir(parents=True, exist_ok=True)
+    if (run / "expert-checkpoint.pt").exists():
+        return [plot_expert_curves(run, out)]
+    made = [plot_curves(run, out)]
+    if tasks:
+        made += plot_rollouts(run, out, tasks, every)
+    return made
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -187,14 +331,6 @@ def run(args: argparse.Namespace) -> int:
 
     run_dir = Path(args.run_path)
     out = Path(args.out) if args.out else run_dir / "plots"
-    out.mkdir(parents=True, exist_ok=True)
-    if (run_dir / "expert-checkpoint.pt").exists():
-        print(f"wrote {plot_expert_curves(run_dir, out)}")
-        return 0
-    made = [plot_curves(run_dir, out)]
-    tasks = parse_tasks(args.tasks)
-    if tasks:
-        made += plot_rollouts(run_dir, out, tasks, args.every)
-    for p in made:
+    for p in plot_run(run_dir, out, parse_tasks(args.tasks), args.every):
         print(f"wrote {p}")
     return 0

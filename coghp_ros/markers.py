@@ -1,7 +1,7 @@
 """RViz markers for a decoded subgoal chain: a sphere per subgoal and a line strip agent -> goal.
 
-Colours run from the nearest subgoal (blue) through green to the farthest (red), so the chain reads
-the same in RViz as in the Rerun recordings and plots.
+Colours come from `coghp_core.palette` (nearest subgoal blue, then green, farthest red), so the chain
+reads the same in RViz as in the Rerun recordings and plots.
 """
 from __future__ import annotations
 
@@ -11,14 +11,13 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from coghp_core.palette import CHAIN_COLOR, rgb01, subgoal_colors
+
 SUBGOAL_NS = "coghp_subgoals"
 CHAIN_NS = "coghp_chain"
 # Sized for OGBench mazes (4 m cells): visible at a whole-maze zoom without hiding the walls.
 SPHERE_DIAMETER = 0.6
 LINE_WIDTH = 0.08
-
-_NEAR, _MID, _FAR = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])
-
 
 def position(state: np.ndarray, xy_indices: tuple[int, int] | None) -> Point:
     """Where a state sits in the world: its x, y (z = 0) for navigation, else its first 3 dims."""
@@ -30,9 +29,8 @@ def position(state: np.ndarray, xy_indices: tuple[int, int] | None) -> Point:
 
 def subgoal_color(rank: int, count: int) -> ColorRGBA:
     """Colour of the subgoal `rank` steps from the agent (0 = nearest) in a chain of `count`."""
-    t = rank / (count - 1) if count > 1 else 0.0
-    rgb = _NEAR + (_MID - _NEAR) * (t * 2) if t <= 0.5 else _MID + (_FAR - _MID) * (t * 2 - 1)
-    return ColorRGBA(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=1.0)
+    r, g, b = rgb01(subgoal_colors(count)[rank])
+    return ColorRGBA(r=r, g=g, b=b, a=1.0)
 
 
 def subgoal_markers(observation: np.ndarray, subgoals: np.ndarray, goal: np.ndarray,
@@ -56,7 +54,8 @@ def subgoal_markers(observation: np.ndarray, subgoals: np.ndarray, goal: np.ndar
     line.header.frame_id, line.header.stamp = frame_id, stamp
     line.pose.orientation.w = 1.0
     line.scale.x = LINE_WIDTH
-    line.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=0.8)
+    r, g, b = rgb01(CHAIN_COLOR)
+    line.color = ColorRGBA(r=r, g=g, b=b, a=0.8)
     line.points = [position(s, xy_indices) for s in (observation, *near_to_far, goal)]
     markers.append(line)
     return MarkerArray(markers=markers)

@@ -6,13 +6,18 @@ import pytest
 from builtin_interfaces.msg import Time
 from visualization_msgs.msg import Marker
 
+from coghp_core.palette import SUBGOAL_FAR, SUBGOAL_MID, SUBGOAL_NEAR
 from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS, clear_markers, position, subgoal_color, subgoal_markers
 
 STAMP = Time(sec=12, nanosec=34)
 
 
-def _rgb(c) -> tuple[float, float, float]:
-    return (round(c.r, 6), round(c.g, 6), round(c.b, 6))
+def _rgb(c) -> tuple[int, int, int]:
+    """A ColorRGBA (float32 0..1) back on the palette's 0..255 scale."""
+    return (round(c.r * 255), round(c.g * 255), round(c.b * 255))
+
+
+BLUE, GREEN, RED = tuple(SUBGOAL_NEAR), tuple(SUBGOAL_MID), tuple(SUBGOAL_FAR)
 
 
 def _xy(p) -> tuple[float, float, float]:
@@ -20,12 +25,12 @@ def _xy(p) -> tuple[float, float, float]:
 
 
 def test_colors_nearest_blue_middle_green_farthest_red():
-    assert [_rgb(subgoal_color(i, 3)) for i in range(3)] == [(0, 0, 1), (0, 1, 0), (1, 0, 0)]
-    assert [_rgb(subgoal_color(i, 2)) for i in range(2)] == [(0, 0, 1), (1, 0, 0)]
-    assert _rgb(subgoal_color(0, 1)) == (0, 0, 1)
+    assert [_rgb(subgoal_color(i, 3)) for i in range(3)] == [BLUE, GREEN, RED]
+    assert [_rgb(subgoal_color(i, 2)) for i in range(2)] == [BLUE, RED]
+    assert _rgb(subgoal_color(0, 1)) == BLUE
     # H = 5 interpolates: blue, blue-green, green, green-red, red.
-    assert [_rgb(subgoal_color(i, 5)) for i in range(5)] == [
-        (0, 0, 1), (0, 0.5, 0.5), (0, 1, 0), (0.5, 0.5, 0), (1, 0, 0)]
+    half = [tuple(round((a + b) / 2) for a, b in zip(x, y)) for x, y in ((BLUE, GREEN), (GREEN, RED))]
+    assert [_rgb(subgoal_color(i, 5)) for i in range(5)] == [BLUE, half[0], GREEN, half[1], RED]
 
 
 def test_position_uses_xy_indices_else_first_dims():
@@ -45,7 +50,7 @@ def test_markers_spheres_and_chain_in_order():
     assert [m.type for m in spheres] == [Marker.SPHERE] * 3
     assert [m.id for m in spheres] == [0, 1, 2]  # id = rank from the agent
     assert [_xy(m.pose.position) for m in spheres] == [(2, 2, 0), (4, 4, 0), (6, 6, 0)]
-    assert [_rgb(m.color) for m in spheres] == [(0, 0, 1), (0, 1, 0), (1, 0, 0)]
+    assert [_rgb(m.color) for m in spheres] == [BLUE, GREEN, RED]
     assert line.type == Marker.LINE_STRIP
     assert [_xy(p) for p in line.points] == [(0, 0, 0), (2, 2, 0), (4, 4, 0), (6, 6, 0), (9, 9, 0)]
     for m in arr.markers:
