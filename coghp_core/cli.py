@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 from coghp_core import __version__
@@ -29,7 +30,7 @@ SUBCOMMANDS = {
     "plot": ("coghp_core.plots", "draw learning curves and maze rollouts with subgoal chains to PNG"),
     "export": ("coghp_core.export", "export a trained run as a self-contained policy for the ROS node"),
     "bench": ("coghp_core.bench", "run a benchmark suite (env x agent x preset x seed) and write the paper's tables"),
-    "demo": ("coghp_core.demo", "run sim_node and policy_node as a closed ROS 2 loop and record it for Rerun"),
+    "demo": ("coghp_ros.demo", "run sim_node and policy_node as a closed ROS 2 loop and record it for Rerun"),
     "quickstart": ("coghp_core.quickstart", "generate a small dataset, train briefly, evaluate and export"),
 }
 
@@ -42,6 +43,7 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
         "data, from dataset generation to a ROS 2 controller.",
     )
     parser.add_argument("--version", action="version", version=f"coghp {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show Python tracebacks instead of one-line errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text,
@@ -64,11 +66,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args._run(args) or 0)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or a signal after the command saved its state
         print("coghp: interrupted", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", signal.SIGINT)
     except CoGHPError as exc:
+        if args.debug:
+            raise
         print(f"coghp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # full disk, read-only file system, a file where a folder should be, ...
+        if args.debug:
+            raise
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"coghp {args.command}: error: cannot use{where}: {exc.strerror or exc}; free space, fix the "
+              "permissions or choose another path (--debug shows the traceback)", file=sys.stderr)
         return 2
 
 

@@ -85,13 +85,18 @@ def _float32_array(values: np.ndarray) -> array.array:
     return out
 
 
+def vector_to_msg(values: np.ndarray, label: str) -> Float32MultiArray:
+    """A 1-D array as Float32MultiArray with one dimension labelled `label` (e.g. STATE_DIM_LABEL)."""
+    n = int(values.shape[0])
+    msg = Float32MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    msg.data = _float32_array(values)
+    return msg
+
+
 def action_to_msg(action: np.ndarray) -> Float32MultiArray:
     """A 1-D action as Float32MultiArray with one labelled dimension."""
-    n = int(action.shape[0])
-    msg = Float32MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=ACTION_DIM_LABEL, size=n, stride=n)]
-    msg.data = _float32_array(action)
-    return msg
+    return vector_to_msg(action, ACTION_DIM_LABEL)
 
 
 def subgoals_to_msg(subgoals: np.ndarray) -> Float32MultiArray:

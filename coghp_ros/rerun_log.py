@@ -1,75 +1,72 @@
-"""Rerun recording of a run: the scene, the agent's path, the goal and every decoded subgoal chain.
+"""Rerun recording of a run: the robot, its scene, the goal and every decoded subgoal chain.
 
 Plain Python (rerun-sdk), shared by `sim_node` and the policy node. One `.rrd` per run, indexed by
 the `step` timeline (simulation steps since the run started, monotonic across episodes) and the
 `episode` timeline. Entities:
 
-    world/scene      maze walls or the manipulation workspace (static boxes)
-    world/goal       the episode's goal
-    world/agent      the robot (point/ant body, or the gripper), every step
-    world/object     the cube a manipulation goal is about, every step (manipulation only)
-    world/path       the episode's path so far, re-logged every `path_every` steps and at the end
-    world/subgoals   the latest decoded subgoals z_1..z_H (nearest blue, green, farthest red)
-    world/chain      line strip agent → z_1 → … → z_H → goal
-    world/success    a marker at the goal when an episode succeeds
-    action           the applied action, one series per dimension
-    events           text log: episode start/end, rejected actions
+    camera            MuJoCo's offscreen image of the scene every few steps (JPEG; when enabled)
+    world/scene       maze walls or the manipulation workspace's reach (static boxes)
+    world/table       the table the cubes lie on (manipulation, static)
+    world/goal        the episode's goal: a point (mazes), the goal cube poses (manipulation)
+    world/agent       the robot every step: point (point maze), torso arrow along the heading (ant),
+                      the gripper (manipulation)
+    world/object      the cubes' poses every step (manipulation)
+    world/path        the episode's path so far, re-logged every `path_every` steps and at the end
+    world/subgoals    the latest decoded subgoals z_1..z_H (nearest blue, green, farthest red): where
+                      each puts the agent (mazes) or the cube (manipulation)
+    world/subgoal_grippers  the gripper of each decoded subgoal (manipulation)
+    world/chain       line strips agent → z_1 → … → z_H → goal (and gripper → its z_1..z_H)
+    world/success     a marker at the goal when an episode succeeds
+    action            the applied action, one named series per channel; action_now: it as bars
+    events            text log: episode start/end, rejected actions
 """
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
 import rerun as rr
 import rerun.blueprint as rrb
+from coghp_core.palette import (ACTION_COLORS, AGENT_COLOR, CHAIN_COLOR, DARK_BACKGROUND, GOAL_COLOR, GOAL_CUBE_COLOR,
+                                GRIPPER_CHAIN_COLOR, OBJECT_COLOR, PATH_COLOR, SUCCESS_COLOR, TABLE_COLOR, WALL_COLOR,
+                                WORKSPACE_COLOR, subgoal_colors)
+from coghp_ros.world import (CUBE_HALF_SIZE, ant_yaw, chain_points, cube_positions, cube_quaternions_xyzw,
+                             gripper_positions, is_ant, is_manipulation)
 
-NEAR, MID, FAR = (np.array(c, dtype=np.float64) for c in ([40, 110, 255], [40, 200, 80], [230, 40, 40]))
-GOAL_COLOR = [255, 190, 0]
-AGENT_COLOR = [30, 30, 30]
-PATH_COLOR = [120, 120, 120]
-CHAIN_COLOR = [150, 150, 150]
-WALL_COLOR = [160, 160, 170]
-SUCCESS_COLOR = [0, 200, 0]
-# Cube observation layout (OGBench manipspace): block 0 position at dims 19:22, stored as (pos - center) * 10.
-CUBE_POS = slice(19, 22)
-CUBE_CENTER = np.array([0.425, 0.0, 0.0])
-CUBE_SCALE = 10.0
-
-
-def chain_points(env_name: str, states: np.ndarray) -> np.ndarray:
-    """World positions (N, 3) of what a goal is about in each state (N, obs_dim).
-
-    Mazes: the agent's x, y (first two state dims) on the floor. Cube envs: the first cube's position.
-    """
-    s = np.atleast_2d(np.asarray(states, dtype=np.float64))
-    if env_name.startswith("cube-"):
-        return s[:, CUBE_POS] / CUBE_SCALE + CUBE_CENTER
-    return np.concatenate([s[:, :2], np.zeros((len(s), 1))], axis=1)
-
-
-def subgoal_colors(h: int) -> np.ndarray:
-    """Colors for z_1..z_H (nearest first): blue → green → red along the chain (H=2: blue, red)."""
-    t = np.linspace(0.0, 1.0, h)[:, None]
-    out = np.where(t <= 0.5, NEAR + 2 * t * (MID - NEAR), MID + (2 * t - 1) * (FAR - MID))
-    return out.round().astype(np.uint8)
+ACTION_WINDOW = 200  # steps of action history the plot shows around the time cursor
+ANT_ARROW_LENGTH = 1.5  # metres: a third of a maze cell
+CAMERA_JPEG_QUALITY = 85
 
 
 class RunRecorder:
-    """Writes one run to `path`; call `start_episode`, then `log_step`/`log_subgoals`, then `end_episode`."""
+    """Writes one run to `path`; call `start_episode`, then `log_step`/`log_subgoals`/`log_image`,
+    then `end_episode`. `action_names` label the action channels; `camera` adds the image view."""
 
     def __init__(self, path: str | Path, *, env_name: str, scene=None, path_every: int = 10,
-                 application_id: str = "coghp_ros") -> None:
+                 application_id: str = "coghp_ros", action_names: Sequence[str] | None = None,
+                 camera: bool = False) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.env_name = env_name
+        self.manipulation = is_manipulation(env_name)
         self.path_every = max(1, int(path_every))
         self.rec = rr.RecordingStream(application_id)
-        self.rec.save(self.path, default_blueprint=self._blueprint(scene))
+        self.rec.save(self.path, default_blueprint=self._blueprint(scene, camera))
         if scene is not None:
-            self.rec.log("world/scene", rr.Boxes3D(centers=scene.centers, half_sizes=scene.half_sizes,
-                                                  colors=WALL_COLOR, fill_mode="solid" if scene.kind == "maze"
-                                                  else "majorwireframe"), static=True)
+            self.rec.log("world/scene", rr.Boxes3D(
+                centers=scene.centers, half_sizes=scene.half_sizes,
+                colors=WALL_COLOR if scene.kind == "maze" else WORKSPACE_COLOR,
+                fill_mode="solid" if scene.kind == "maze" else "majorwireframe"), static=True)
+            if getattr(scene, "table", None) is not None:
+                self.rec.log("world/table", rr.Boxes3D(centers=scene.table[:1], half_sizes=scene.table[1:],
+                                                      colors=TABLE_COLOR, fill_mode="solid"), static=True)
+        if action_names:
+            n = len(action_names)
+            self.rec.log("action", rr.SeriesLines(names=list(action_names), widths=[1.5] * n,
+                                                  colors=[ACTION_COLORS[i % len(ACTION_COLORS)] for i in range(n)]),
+                         static=True)
         self.step = 0
         self.episode = -1
         self._goal: np.ndarray | None = None
@@ -85,39 +82,71 @@ class RunRecorder:
         self._goal = chain_points(self.env_name, goal)[0]
         self._trail = []
         self._set_time()
-        self.rec.log("world/goal", rr.Points3D([self._goal], colors=GOAL_COLOR, radii=0.3 * self._scale(),
-                                               labels=["goal"]))
-        for entity in ("world/success", "world/subgoals", "world/chain", "world/path"):
+        if self.manipulation:
+            self.rec.log("world/goal", rr.Boxes3D(centers=cube_positions(goal)[0],
+                                                  quaternions=cube_quaternions_xyzw(goal)[0],
+                                                  half_sizes=[CUBE_HALF_SIZE] * 3, colors=GOAL_CUBE_COLOR,
+                                                  fill_mode="solid", labels=["goal"]))
+        else:
+            self.rec.log("world/goal", rr.Points3D([self._goal], colors=GOAL_COLOR, radii=0.3 * self._scale(),
+                                                   labels=["goal"]))
+        for entity in ("world/success", "world/subgoals", "world/subgoal_grippers", "world/chain", "world/path"):
             self.rec.log(entity, rr.Clear(recursive=False))  # nothing of the last episode lingers
         self.rec.log("events", rr.TextLog(f"episode {episode} start (task {task_id})", level="INFO"))
 
     def log_step(self, step: int, agent: np.ndarray, action: np.ndarray, state: np.ndarray | None = None) -> None:
-        """One simulation step: `agent` xyz of the robot, the applied `action`, the new `state`."""
+        """One simulation step: `agent` xyz of the robot, the applied `action`, the new `state`
+        (the ant's heading, the gripper and the cubes are read from `state`)."""
         self.step = int(step)
         self._set_time()
-        self.rec.log("world/agent", rr.Points3D([agent], colors=AGENT_COLOR, radii=0.2 * self._scale()))
-        self.rec.log("action", rr.Scalars(np.asarray(action, dtype=np.float64)))
-        point = chain_points(self.env_name, state)[0] if state is not None else np.asarray(agent, np.float64)
-        if self.env_name.startswith("cube-") and state is not None:
-            self.rec.log("world/object", rr.Points3D([point], colors=[200, 60, 200], radii=0.2 * self._scale()))
+        agent = np.asarray(agent, dtype=np.float64)
+        if self.manipulation and state is not None:
+            agent = gripper_positions(state)[0]
+            self.rec.log("world/object", rr.Boxes3D(centers=cube_positions(state)[0],
+                                                    quaternions=cube_quaternions_xyzw(state)[0],
+                                                    half_sizes=[CUBE_HALF_SIZE] * 3, colors=OBJECT_COLOR,
+                                                    fill_mode="solid"))
+        if is_ant(self.env_name) and state is not None:
+            yaw = float(ant_yaw(state)[0])
+            heading = ANT_ARROW_LENGTH * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            self.rec.log("world/agent", rr.Arrows3D(origins=[agent], vectors=[heading], colors=AGENT_COLOR,
+                                                    radii=0.12))
+        else:
+            self.rec.log("world/agent", rr.Points3D([agent], colors=AGENT_COLOR, radii=0.2 * self._scale()))
+        a = np.asarray(action, dtype=np.float64)
+        self.rec.log("action", rr.Scalars(a))
+        self.rec.log("action_now", rr.BarChart(a))
+        point = chain_points(self.env_name, state)[0] if state is not None else agent
         self._trail.append(point)
         if len(self._trail) % self.path_every == 0:
             self._log_trail()
+
+    def log_image(self, image: np.ndarray) -> None:
+        """A camera frame (H, W, 3 uint8) of the scene at the current step."""
+        self._set_time()
+        self.rec.log("camera", rr.Image(image).compress(jpeg_quality=CAMERA_JPEG_QUALITY))
 
     def log_subgoals(self, subgoals_far_to_near: np.ndarray, state: np.ndarray, step: int | None = None) -> None:
         """A decoded chain (H, obs_dim), rows FAR→NEAR as the policy generates it, from `state`.
 
         `step`: the step of `state` when the chain arrives after the simulation moved on (default: now).
         """
-        z = chain_points(self.env_name, subgoals_far_to_near)[::-1]  # nearest first: z_1..z_H
+        near_to_far = np.asarray(subgoals_far_to_near)[::-1]
+        z = chain_points(self.env_name, near_to_far)  # z_1..z_H
         h = len(z)
+        colors = subgoal_colors(h)
         self._set_time(step)
-        self.rec.log("world/subgoals", rr.Points3D(z, colors=subgoal_colors(h), radii=0.25 * self._scale(),
+        self.rec.log("world/subgoals", rr.Points3D(z, colors=colors, radii=0.25 * self._scale(),
                                                    labels=[f"z_{i + 1}" for i in range(h)]))
-        strip = [chain_points(self.env_name, state)[0], *z]
-        if self._goal is not None:
-            strip.append(self._goal)
-        self.rec.log("world/chain", rr.LineStrips3D([strip], colors=CHAIN_COLOR, radii=0.04 * self._scale()))
+        strips = [[chain_points(self.env_name, state)[0], *z, *([self._goal] if self._goal is not None else [])]]
+        strip_colors = [CHAIN_COLOR]
+        if self.manipulation:
+            grippers = gripper_positions(near_to_far)
+            self.rec.log("world/subgoal_grippers", rr.Points3D(grippers, colors=colors, radii=0.15 * self._scale(),
+                                                               labels=[f"gripper z_{i + 1}" for i in range(h)]))
+            strips.append([gripper_positions(state)[0], *grippers])
+            strip_colors.append(GRIPPER_CHAIN_COLOR)
+        self.rec.log("world/chain", rr.LineStrips3D(strips, colors=strip_colors, radii=0.04 * self._scale()))
 
     def log_event(self, text: str, level: str = "WARN") -> None:
         self._set_time()
@@ -144,23 +173,34 @@ class RunRecorder:
 
     def _scale(self) -> float:
         """Marker size unit: metres per maze cell are 4, a cube workspace is tens of centimetres."""
-        return 0.05 if self.env_name.startswith("cube-") else 1.0
+        return 0.05 if self.manipulation else 1.0
 
-    def _blueprint(self, scene) -> rrb.Blueprint:
+    def _blueprint(self, scene, camera: bool) -> rrb.Blueprint:
         eye = None
         if scene is not None and len(scene.centers):
             lo = (scene.centers - scene.half_sizes).min(axis=0)
             hi = (scene.centers + scene.half_sizes).max(axis=0)
             center, extent = (lo + hi) / 2, float(np.max(hi - lo))
-            # Nearly top-down, tilted a little so "up" stays well defined.
-            eye = rrb.EyeControls3D(position=center + [0.0, -0.35 * extent, 1.1 * extent], look_target=center,
-                                    eye_up=[0.0, 0.0, 1.0])
+            if scene.kind == "maze":  # nearly top-down, tilted a little so "up" stays well defined
+                position = center + [0.0, -0.35 * extent, 1.1 * extent]
+            else:  # the arm from the front-side, as OGBench's own camera sees it
+                position = center + [1.3 * extent, -0.9 * extent, 0.8 * extent]
+            eye = rrb.EyeControls3D(position=position, look_target=center, eye_up=[0.0, 0.0, 1.0])
+        window = rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-ACTION_WINDOW),
+                                      end=rrb.TimeRangeBoundary.cursor_relative())
+        side = [
+            rrb.TimeSeriesView(origin="/action", name="action", axis_y=rrb.ScalarAxis(range=(-1.05, 1.05)),
+                               time_ranges=window),
+            rrb.BarChartView(origin="/action_now", name="action now"),
+            rrb.TextLogView(origin="/events", name="events"),
+        ]
+        if camera:
+            side.insert(0, rrb.Spatial2DView(origin="/camera", name="camera"))
         return rrb.Blueprint(
             rrb.Horizontal(
-                rrb.Spatial3DView(origin="/world", name="scene", eye_controls=eye),
-                rrb.Vertical(rrb.TimeSeriesView(origin="/action", name="action"),
-                             rrb.TextLogView(origin="/events", name="events")),
-                column_shares=[3, 1],
+                rrb.Spatial3DView(origin="/world", name="scene", eye_controls=eye, background=DARK_BACKGROUND),
+                rrb.Vertical(*side, row_shares=[3, 2, 1, 1] if camera else [2, 1, 1]),
+                column_shares=[3, 2] if camera else [3, 1],
             ),
             rrb.TimePanel(timeline="step"),
             collapse_panels=True,

@@ -8,6 +8,7 @@ OGBench's evaluation loop.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,7 @@ from coghp_core.errors import ConfigError
 
 RANDOM_GOAL = 0
 SUPPORTED_PREFIXES = ("pointmaze-", "antmaze-", "cube-")
+MAX_CAMERA_SIZE = 2048  # pixels per side
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,7 @@ class Scene:
     kind: str  # "maze" (walls) or "workspace" (the manipulation bounds)
     centers: np.ndarray  # (N, 3)
     half_sizes: np.ndarray  # (N, 3)
+    table: np.ndarray | None = None  # workspace: (2, 3) centre and half size of the walled table top
 
 
 @dataclass(frozen=True)
@@ -58,12 +61,24 @@ class Simulation:
     space. Resets without a seed continue those streams.
     """
 
-    def __init__(self, env_name: str, seed: int = 0, max_steps: int = 0) -> None:
-        """`max_steps`: end episodes earlier than the env's registered limit (0: the limit itself)."""
+    def __init__(self, env_name: str, seed: int = 0, max_steps: int = 0, camera: tuple[int, int] = (0, 0)) -> None:
+        """`max_steps`: end episodes earlier than the env's registered limit (0: the limit itself).
+        `camera`: (width, height) in pixels of the frames `render()` returns ((0, 0): no renderer)."""
         if not env_name.startswith(SUPPORTED_PREFIXES):
             raise ConfigError(f"unsupported env {env_name!r}: use an OGBench dataset name starting with "
                               f"{', '.join(SUPPORTED_PREFIXES)} (e.g. pointmaze-medium-navigate-v0)")
-        self.env = make_env(env_name)
+        width, height = (int(v) for v in camera)
+        if (width == 0) != (height == 0) or not (0 <= width <= MAX_CAMERA_SIZE and 0 <= height <= MAX_CAMERA_SIZE):
+            raise ConfigError(f"camera {width}x{height} out of range: width and height 1..{MAX_CAMERA_SIZE} "
+                              "pixels, or both 0 (no camera)")
+        self.camera = (width, height)
+        render = {}
+        if width:
+            # Headless machines have no display: EGL renders offscreen (Mesa's software EGL here). It has to
+            # be chosen before MuJoCo is first imported; a caller's own choice wins.
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            render = dict(render_mode="rgb_array", width=width, height=height)
+        self.env = make_env(env_name, **render)
         self.env_name = env_name
         self.seed = int(seed)
         self._u = self.env.unwrapped
@@ -158,6 +173,24 @@ class Simulation:
         quat = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
         return np.asarray(info["proprio/effector_pos"], dtype=np.float64), quat
 
+    def action_names(self) -> list[str]:
+        """One name per action channel: the actuated joints (mazes), the effector deltas (manipulation)."""
+        if self.is_maze:
+            m = self._u.model
+            return [m.joint(m.actuator_trnid[i][0]).name for i in range(m.nu)]
+        return ["dx", "dy", "dz", "dyaw", "gripper"]  # manipspace's relative effector control
+
+    def render(self) -> np.ndarray:
+        """(height, width, 3) uint8 image of the scene from the env's default camera."""
+        if not self.camera[0]:
+            raise RuntimeError("Simulation made without a camera: pass camera=(width, height)")
+        try:
+            return np.asarray(self.env.render(), dtype=np.uint8)
+        except Exception as exc:  # noqa: BLE001 - mujoco.FatalError and GL errors alike: one line for the user
+            raise ConfigError(f"MuJoCo cannot render offscreen ({type(exc).__name__}: {exc}): start with "
+                              "MUJOCO_GL=egl set (it must be chosen before mujoco is imported), or turn the camera "
+                              "off") from None
+
     def scene(self) -> Scene:
         """Maze walls as boxes (read from the env's own maze map), or the manipulation workspace."""
         u = self._u
@@ -170,7 +203,16 @@ class Simulation:
             return Scene("maze", centers.astype(np.float64), half.astype(np.float64))
         lo, hi = np.asarray(u._workspace_bounds, dtype=np.float64)
         lo = np.array([lo[0], lo[1], 0.0])  # the table surface, not the lowest gripper height
-        return Scene("workspace", ((lo + hi) / 2)[None], ((hi - lo) / 2)[None])
+        return Scene("workspace", ((lo + hi) / 2)[None], ((hi - lo) / 2)[None], table=self._table())
+
+    def _table(self) -> np.ndarray:
+        """The floor inside the model's four wall geoms (the table the cubes lie on), 1 cm thick."""
+        m, d = self._u.model, self._u.data
+        walls = [g for g in range(m.ngeom) if m.geom(g).name.startswith("wall_")]
+        lo = np.min([d.geom_xpos[g] - m.geom_size[g] for g in walls], axis=0)
+        hi = np.max([d.geom_xpos[g] + m.geom_size[g] for g in walls], axis=0)
+        return np.array([[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, -0.005],
+                         [(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.005]])
 
     def _random_task(self) -> dict:
         """A random start and goal in OGBench's task format (task_id 0)."""

@@ -18,12 +18,9 @@ summary go to stdout; the simulation itself is `Simulation`.
 """
 from __future__ import annotations
 
-import array
 import sys
 import time
 import warnings
-from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 import rclpy
@@ -36,17 +33,18 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool, Float32MultiArray, MultiArrayDimension
+from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
 
 from coghp_core.errors import CoGHPError
-from coghp_ros.messages import InvalidMessage, subgoals_from_msg
+from coghp_ros.messages import STATE_DIM_LABEL, InvalidMessage, subgoals_from_msg, vector_to_msg
 from coghp_ros.params import descriptor
-from sim_bridge.sim import Simulation, StepResult, evaluation_seed
+from sim_bridge.chains import ChainMatcher, Match
+from sim_bridge.episodes import EpisodeResult, EpisodeSchedule, summary_line
+from sim_bridge.sim import Simulation, StepResult
 
 NODE_NAME = "sim_node"
 MODES = ("lockstep", "realtime")
-ALL_TASKS = -1
 
 # Lockstep waits for every message: nothing may be dropped, and a burst must fit.
 STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -81,6 +79,14 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "rrd_path": ("", descriptor(
         "Rerun recording (.rrd) of the run: scene, path, goal, subgoal chains, actions; empty = off",
         ParameterType.PARAMETER_STRING)),
+    "camera_every": (0, descriptor(
+        "with rrd_path: record MuJoCo's offscreen camera image every this many steps (and at each episode "
+        "start); 0 = off. Each frame costs ~0.2-0.3 s of software rendering at 240 x 240",
+        ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
+    "camera_width": (240, descriptor("camera image width in pixels", ParameterType.PARAMETER_INTEGER,
+                                     int_range=(1, 2048))),
+    "camera_height": (240, descriptor("camera image height in pixels", ParameterType.PARAMETER_INTEGER,
+                                      int_range=(1, 2048))),
     "action_timeout": (0.5, descriptor(
         "realtime: seconds after which the newest action is stale and the zero action is applied; "
         "lockstep: seconds of waiting for an action before a warning", ParameterType.PARAMETER_DOUBLE,
@@ -92,36 +98,6 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
 }
 
 
-@dataclass(frozen=True)
-class EpisodeResult:
-    episode: int
-    task_id: int
-    success: bool
-    steps: int
-
-
-def _array_msg(values: np.ndarray, label: str) -> Float32MultiArray:
-    msg = Float32MultiArray()
-    n = int(values.shape[0])
-    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
-    data = array.array("f")
-    data.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())  # bit-exact, no per-item checks
-    msg.data = data
-    return msg
-
-
-def summary_line(results: list[EpisodeResult]) -> str:
-    if not results:
-        return "summary: no episode finished"
-    wins = sum(r.success for r in results)
-    per_task = {}
-    for r in results:
-        s, n = per_task.get(r.task_id, (0, 0))
-        per_task[r.task_id] = (s + r.success, n + 1)
-    tasks = ", ".join(f"task {t}: {s}/{n}" for t, (s, n) in sorted(per_task.items()))
-    return f"summary: {wins}/{len(results)} episodes succeeded ({100.0 * wins / len(results):.1f}%); {tasks}"
-
-
 class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -131,24 +107,21 @@ class SimNode(Node):
         if p["mode"] not in MODES:
             raise CoGHPError(f"mode '{p['mode']}' is not one of: {', '.join(MODES)}")
         self.mode: str = p["mode"]
-        self.task_param: int = p["task_id"]
-        self.episodes_param: int = p["episodes"]
         self.publish_goal: bool = p["publish_goal"]
         self.action_timeout: float = p["action_timeout"]
         self.goal_delay: float = p["goal_delay"]
         self.frame_id: str = p["frame_id"]
-        self.seed: int = p["seed"]
-        self.sim = Simulation(p["env"], max_steps=p["max_steps"])
-        if self.task_param > self.sim.num_tasks:
-            raise CoGHPError(f"task_id {self.task_param} out of range for {p['env']}: 1..{self.sim.num_tasks}, "
-                             f"0 (random) or -1 (all)")
+        self.camera_every: int = p["camera_every"] if p["rrd_path"] else 0
+        camera = (p["camera_width"], p["camera_height"]) if self.camera_every else (0, 0)
+        self.sim = Simulation(p["env"], max_steps=p["max_steps"], camera=camera)
+        self.schedule = EpisodeSchedule(p["task_id"], p["episodes"], self.sim.num_tasks, seed=p["seed"])
         self.recorder = None
         if p["rrd_path"]:
             from coghp_ros.rerun_log import RunRecorder  # rerun-sdk only when recording
 
-            self.recorder = RunRecorder(p["rrd_path"], env_name=p["env"], scene=self.sim.scene())
-        tasks = self.sim.num_tasks if self.task_param == ALL_TASKS else 1
-        self.total_episodes = self.episodes_param * tasks  # 0 = unbounded
+            self.recorder = RunRecorder(p["rrd_path"], env_name=p["env"], scene=self.sim.scene(),
+                                        action_names=self.sim.action_names(), camera=bool(self.camera_every))
+        self.total_episodes = self.schedule.total  # 0 = unbounded
         self._dt_ns = round(self.sim.dt * 1e9)
 
         self.results: list[EpisodeResult] = []
@@ -157,10 +130,7 @@ class SimNode(Node):
         self.finished = False
         self._started = False
         self._awaiting_action = False  # lockstep: an observation is out and its action is due
-        # Subgoal chains are matched to states by the policy's source timestamps: a chain belongs to the
-        # newest action published before it. (action stamp, state, step) of this episode's actions:
-        self._acted: deque[tuple[int, np.ndarray, int]] = deque(maxlen=256)
-        self._chains: deque[tuple[int, np.ndarray]] = deque()  # (stamp, chain) not yet matched
+        self._chains = ChainMatcher()  # subgoal chains to the states their actions answered
         self._latest_action: tuple[np.ndarray, float] | None = None  # realtime: (data, wall time)
         self._obs_timer = None
         self._obs_sent_at = 0.0
@@ -185,15 +155,6 @@ class SimNode(Node):
             f"action {self.sim.action_dim}, observation {self.sim.obs_dim}; waiting for a policy")
 
     # --- episode flow -----------------------------------------------------------------------
-    def _task_for(self, episode: int) -> tuple[int, int]:
-        """(task id, index of this episode within its task) of the run's `episode`-th episode."""
-        if self.task_param != ALL_TASKS:
-            return self.task_param, episode
-        n = self.sim.num_tasks
-        if self.episodes_param:  # task by task, as coghp eval runs them
-            return 1 + episode // self.episodes_param, episode % self.episodes_param
-        return 1 + episode % n, episode // n  # unbounded: cycle through the tasks one episode at a time
-
     def _policy_connected(self) -> bool:
         return (self.obs_pub.get_subscription_count() > 0 and self.action_sub.get_publisher_count() > 0
                 and (not self.publish_goal or self.goal_pub.get_subscription_count() > 0))
@@ -202,14 +163,15 @@ class SimNode(Node):
         self._cancel_obs_timer()
         self._awaiting_action = False
         self._latest_action = None
-        self._match_chains(final=True)  # the closing episode's chains, drawn before its goal is replaced
-        self._acted.clear()
-        task, k = self._task_for(self.episode)
-        _, goal = self.sim.reset(task, seed=evaluation_seed(self.seed, task, k))
+        self._record(self._chains.end_episode())  # the closing episode's chains, before its goal is replaced
+        planned = self.schedule.episode(self.episode)
+        _, goal = self.sim.reset(planned.task_id, seed=planned.seed)
         if self.recorder:
-            self.recorder.start_episode(self.episode + 1, task, goal)
+            self.recorder.start_episode(self.episode + 1, planned.task_id, goal)
+            if self.camera_every:
+                self.recorder.log_image(self.sim.render())
         if self.publish_goal:
-            self.goal_pub.publish(_array_msg(goal, "goal"))
+            self.goal_pub.publish(vector_to_msg(goal, "goal"))
         self._publish_state(success=False)
         if self.mode == "lockstep" and self.publish_goal and self.goal_delay > 0:
             self._obs_timer = self.create_timer(self.goal_delay, self._send_first_observation)
@@ -221,7 +183,7 @@ class SimNode(Node):
         self._send_observation()
 
     def _send_observation(self) -> None:
-        self.obs_pub.publish(_array_msg(self.sim.observation, "state"))
+        self.obs_pub.publish(vector_to_msg(self.sim.observation, STATE_DIM_LABEL))
         self._awaiting_action = self.mode == "lockstep"
         self._obs_sent_at = time.monotonic()
 
@@ -234,24 +196,16 @@ class SimNode(Node):
         self._publish_state(success=r.success)
         if self.recorder:
             self.recorder.log_step(self.total_steps, self.sim.agent_pose()[0], r.action, r.observation)
+            if self.camera_every and self.total_steps % self.camera_every == 0:
+                self.recorder.log_image(self.sim.render())
         if r.done:
             self._finish_episode(r)
         else:
             self._send_observation()
 
-    def _match_chains(self, final: bool = False) -> None:
-        """Record each chain against the state of the newest action published before it; wait while a
-        later action may still be on its way (`final`: none will come). Chains older than the
-        episode's first action belong to the previous episode and are dropped."""
-        while self._chains:
-            stamp, chain = self._chains[0]
-            if not final and not (self._acted and self._acted[-1][0] > stamp):
-                return
-            earlier = [a for a in self._acted if a[0] <= stamp]
-            if earlier:
-                _, state, step = earlier[-1]
-                self.recorder.log_subgoals(chain, state, step=step)
-            self._chains.popleft()
+    def _record(self, matches: list[Match]) -> None:
+        for m in matches:
+            self.recorder.log_subgoals(m.chain, m.state, step=m.step)
 
     def _finish_episode(self, r: StepResult) -> None:
         self._awaiting_action = False
@@ -268,7 +222,7 @@ class SimNode(Node):
         if self.recorder:
             self.recorder.end_episode(r.success, r.step)
         self.episode += 1
-        if self.total_episodes and self.episode >= self.total_episodes:
+        if self.schedule.finished(self.episode):
             self.finished = True
         else:
             self._start_episode()
@@ -320,8 +274,7 @@ class SimNode(Node):
         if self.finished or not self._started:
             return
         if self.recorder and (self.mode == "realtime" or self._awaiting_action):
-            self._acted.append((info["source_timestamp"], self.sim.observation, self.total_steps))
-            self._match_chains()
+            self._record(self._chains.action(info["source_timestamp"], self.sim.observation, self.total_steps))
         if self.mode == "realtime":
             self._latest_action = (np.asarray(msg.data, dtype=np.float64), time.monotonic())
         elif self._awaiting_action:
@@ -354,8 +307,7 @@ class SimNode(Node):
             self.get_logger().warning(f"subgoals rejected: rows of {chain.shape[1]} values, expected "
                                       f"{self.sim.obs_dim} finite", throttle_duration_sec=1.0)
             return
-        self._chains.append((info["source_timestamp"], chain))
-        self._match_chains()
+        self._record(self._chains.chain(info["source_timestamp"], chain))
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if not self._started or self.finished:
@@ -372,7 +324,7 @@ class SimNode(Node):
 
     def close(self) -> None:
         if self.recorder:
-            self._match_chains(final=True)
+            self._record(self._chains.end_episode())
             self.recorder.close()
             self.recorder = None
 

@@ -10,6 +10,8 @@ import pytest
 # In-process rclpy (and anything spawned without an explicit env) stays on loopback too.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+# Offscreen MuJoCo rendering (camera tests) needs its GL backend chosen before anything imports mujoco.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from coghp_core import demo, presets
+from coghp_core import presets
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.cli import main as cli
 from coghp_core.envs import make_env, reset_env
@@ -25,6 +25,7 @@ from coghp_core.errors import ConfigError
 from coghp_core.evaluate import episode_seed, run_task
 from coghp_core.runtime import Policy
 from coghp_core.train import TrainSpec, make_config, train
+from coghp_ros import demo
 from sim_bridge.sim import Simulation, evaluation_seed
 from test_sim_node import rrd_by_episode
 
@@ -287,11 +288,11 @@ def test_demo_env_and_policy_must_name_the_same_maze(tiny_policy_dir, ant_policy
         assert err.count("\n") == 0 and err.startswith("coghp demo: error: policy ")
         assert f"was trained on {trained_on}, not in {env_name}'s environment ({demo.ogbench_env(env_name)})" in err
     # --env alone takes the shipped policy for that env, and says so when there is none.
-    monkeypatch.setattr(demo, "POLICIES", tmp_path)
+    monkeypatch.setattr(demo, "policy_roots", lambda: [tmp_path])
     assert cli(["demo", "--env", ANT]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0
-    assert f"no shipped policy for {ANT} ({tmp_path / 'antmaze-medium-navigate'} has none)" in err
+    assert f"no shipped policy for {ANT}: make one with `coghp datagen --env {ANT} " in err
     shipped = tmp_path / "antmaze-medium-navigate"
     shipped.mkdir()
     (shipped / "policy.json").write_text((ant_policy / "policy.json").read_text())
@@ -308,7 +309,7 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
     seed, steps = 2, 20
     rrd = tmp_path / "ant.rrd"
     args = argparse.Namespace(policy=ant_policy, env_name=ANT, episodes=1, rrd=rrd, seed=seed, max_steps=steps,
-                              domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+                              domain_id=int(ros_env["ROS_DOMAIN_ID"]), camera_every=0, camera_size=(240, 240))
     assert demo.run(args) == 0
     out = capsys.readouterr().out
     assert f"demo: {ANT}, policy {ant_policy.resolve()}" in out
@@ -320,7 +321,8 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
     subprocess.run([RERUN, "rrd", "verify", str(rrd)], check=True, capture_output=True)
     policy = Policy.load(ant_policy, num_threads=1)
     actions = rrd_by_episode(rrd, "/action", "Scalars:scalars")
-    agents = rrd_by_episode(rrd, "/world/agent", "Points3D:positions")
+    agents = rrd_by_episode(rrd, "/world/agent", "Arrows3D:origins")
+    headings = rrd_by_episode(rrd, "/world/agent", "Arrows3D:vectors")
     paths = rrd_by_episode(rrd, "/world/path", "LineStrips3D:strips")
     chains = rrd_by_episode(rrd, "/world/subgoals", "Points3D:positions")
     goals = rrd_by_episode(rrd, "/world/goal", "Points3D:positions")
@@ -335,6 +337,12 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
         # The ant's torso after each step, and its x, y path on the floor.
         torso = np.array([v[0] for _, v in agents[episode]])
         np.testing.assert_allclose(torso, ref["observations"][1:, :3], atol=1e-5)
+        # ... drawn as an arrow along its heading, from the torso quaternion (w, x, y, z) after each step.
+        w, x, y, z = ref["observations"][1:, 3:7].T.astype(np.float64)
+        yaw = np.arctan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
+        arrows = np.array([v[0] for _, v in headings[episode]])
+        np.testing.assert_allclose(arrows[:, :2] / np.linalg.norm(arrows[:, :2], axis=1, keepdims=True),
+                                   np.stack([np.cos(yaw), np.sin(yaw)], axis=1), atol=1e-5)
         final_path = np.asarray(paths[episode][-1][1][0])
         np.testing.assert_allclose(final_path, chain_points(ANT, ref["observations"][1:]), atol=1e-5)
         np.testing.assert_allclose(goals[episode][0][1][0], [*ref["goal"][:2], 0.0], atol=1e-5)
@@ -363,7 +371,7 @@ def test_policy_node_recording_draws_the_ant_in_the_xy_plane(ant_policy, tiny_an
     rec.close()
     subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
     subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "node.rrd")], check=True, capture_output=True)
-    agents = rrd_by_episode(tmp_path / "node.rrd", "/world/agent", "Points3D:positions")
+    agents = rrd_by_episode(tmp_path / "node.rrd", "/world/agent", "Arrows3D:origins")
     chains = rrd_by_episode(tmp_path / "node.rrd", "/world/subgoals", "Points3D:positions")
     goals = rrd_by_episode(tmp_path / "node.rrd", "/world/goal", "Points3D:positions")
     assert list(agents) == [0] and len(agents[0]) == len(states)  # one goal: one segment, one row per action

@@ -51,10 +51,22 @@ def rrd_column(path: Path, entity: str, column: str, blueprint: bool = False) ->
     return [v for _, v in sorted(values, key=lambda sv: sv[0])]
 
 
-def test_subgoal_colors_nearest_blue_farthest_red():
-    np.testing.assert_array_equal(subgoal_colors(1), [[40, 110, 255]])
-    c3 = subgoal_colors(3)
-    assert c3[0, 2] > 200 and c3[1, 1] > 150 and c3[2, 0] > 200  # blue, green, red
+def unpack_rgba(packed: int) -> list[int]:
+    return [packed >> 24 & 255, packed >> 16 & 255, packed >> 8 & 255, packed & 255]
+
+
+def recorded_colors(path: Path) -> dict[str, set[tuple[int, ...]]]:
+    """Every colour each entity of the recording is drawn in."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, set] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(":colors"):
+                for row in batch.column(name).to_pylist():
+                    out.setdefault(chunk.entity_path, set()).update(tuple(unpack_rgba(c)) for c in row or [])
+    return out
 
 
 def test_chain_points_per_env_family():
@@ -69,7 +81,7 @@ def recording(tmp_path_factory) -> tuple[Path, dict]:
     """Two short pointmaze episodes with a chain of 2 subgoals every 3rd step; the first one succeeds."""
     path = tmp_path_factory.mktemp("rrd") / "run.rrd"
     sim = Simulation("pointmaze-medium-navigate-v0", seed=0)
-    rec = RunRecorder(path, env_name=sim.env_name, scene=sim.scene(), path_every=10)
+    rec = RunRecorder(path, env_name=sim.env_name, scene=sim.scene(), path_every=10, action_names=sim.action_names())
     facts = dict(steps=0, chains=0, actions=[], chain_strips=[], successes=0, walls=len(sim.scene().centers))
     for episode, (task, length) in enumerate([(1, 25), (2, 12)]):
         obs, goal = sim.reset(task)
@@ -105,7 +117,7 @@ def test_rrd_verifies_and_has_a_default_blueprint(recording):
     reader = RrdReader(path)
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
     views = rrd_column(path, "/view/", "ViewBlueprint:class_identifier", blueprint=True)
-    assert sorted(v[0] for v in views) == ["3D", "TextLog", "TimeSeries"]
+    assert sorted(v[0] for v in views) == ["3D", "BarChart", "TextLog", "TimeSeries"]  # no camera: no 2D view
     assert rrd_column(path, "/time_panel", "TimePanelBlueprint:timeline", blueprint=True) == [["step"]]
 
 
@@ -116,7 +128,8 @@ def test_entities_and_counts(recording):
     assert steps == 25 + 12
     assert rows[("/world/scene", "Boxes3D")] == 1
     assert rows[("/world/agent", "Points3D")] == steps
-    assert rows[("/action", "Scalars")] == steps
+    assert rows[("/action", "Scalars")] == rows[("/action_now", "BarChart")] == steps
+    assert rows[("/action", "SeriesLines")] == 1 and ("/camera", "EncodedImage") not in rows
     assert rows[("/world/goal", "Points3D")] == 2
     assert rows[("/world/subgoals", "Points3D")] == facts["chains"] == 9 + 4
     assert rows[("/world/chain", "LineStrips3D")] == facts["chains"]
@@ -132,13 +145,137 @@ def test_recorded_values(recording):
     assert len(centers) == facts["walls"]
     actions = rrd_column(path, "/action", "Scalars:scalars")
     np.testing.assert_allclose(actions, facts["actions"])
+    np.testing.assert_allclose([v[0]["buffer"] for v in rrd_column(path, "/action_now", "BarChart:values")],
+                               facts["actions"])
+    assert rrd_column(path, "/action", "SeriesLines:names") == [["ballx", "bally"]]
     strips = rrd_column(path, "/world/chain", "LineStrips3D:strips")
     np.testing.assert_allclose(np.array(strips).reshape(len(strips), 4, 3), facts["chain_strips"], atol=1e-5)
     labels = rrd_column(path, "/world/subgoals", "Points3D:labels")
     assert labels[0] == ["z_1", "z_2"]
     colors = rrd_column(path, "/world/subgoals", "Points3D:colors")[0]
-    np.testing.assert_array_equal([[c >> 24 & 255, c >> 16 & 255, c >> 8 & 255] for c in colors],
+    np.testing.assert_array_equal([unpack_rgba(c)[:3] for c in colors],
                                   subgoal_colors(2)[:, :3])
     texts = [t for (t,) in rrd_column(path, "/events", "TextLog:text")]
     assert texts == ["episode 0 start (task 1)", "episode 0 success after 25 steps",
                      "episode 1 start (task 2)", "episode 1 failure after 12 steps"]
+
+
+def test_every_entity_is_readable_on_the_dark_background(recording, cube_recording, ant_recording):
+    from coghp_core.palette import DARK_BACKGROUND, contrast_ratio
+
+    for path in (recording[0], cube_recording[0], ant_recording[0]):
+        (background,) = rrd_column(path, "/view/", "Background:color", blueprint=True)
+        assert unpack_rgba(background[0])[:3] == DARK_BACKGROUND
+        colors = recorded_colors(path)
+        assert "/world/agent" in colors and "/world/goal" in colors
+        for entity, used in colors.items():
+            if entity != "/world/table":  # a surface under the scene, not a mark on the background
+                for c in used:
+                    assert contrast_ratio(c[:3], DARK_BACKGROUND) >= 3.0, (entity, c)
+
+
+@pytest.fixture(scope="module")
+def cube_recording(tmp_path_factory) -> tuple[Path, dict]:
+    """Four cube steps with a camera frame every second step and a 2-subgoal chain at the first."""
+    path = tmp_path_factory.mktemp("rrd") / "cube.rrd"
+    sim = Simulation("cube-single-play-v0", seed=0, camera=(48, 32))
+    rec = RunRecorder(path, env_name=sim.env_name, scene=sim.scene(), action_names=sim.action_names(), camera=True)
+    obs, goal = sim.reset(1, seed=3)
+    rec.start_episode(1, 1, goal)
+    rec.log_image(sim.render())
+    chain = np.stack([goal, goal * 0.5 + obs * 0.5])  # far, near
+    rec.log_subgoals(chain, obs, step=0)
+    states = []
+    for t in range(4):
+        r = sim.step([0.5, -0.5, -0.3, 0.2, 1.0])
+        rec.log_step(t + 1, sim.agent_pose()[0], r.action, r.observation)
+        states.append(r.observation)
+        if (t + 1) % 2 == 0:
+            rec.log_image(sim.render())
+    rec.end_episode(False, 4)
+    rec.close()
+    return path, dict(sim=sim, obs=obs, goal=goal, chain=chain, states=np.array(states))
+
+
+def test_cube_recording_draws_the_arm_the_cube_and_both_chains(cube_recording):
+    from coghp_ros.world import cube_positions, gripper_positions
+
+    path, f = cube_recording
+    rows = rrd_rows(path)
+    assert rows[("/camera", "EncodedImage")] == 3
+    assert rows[("/world/object", "Boxes3D")] == rows[("/world/agent", "Points3D")] == 4
+    views = rrd_column(path, "/view/", "ViewBlueprint:class_identifier", blueprint=True)
+    assert sorted(v[0] for v in views) == ["2D", "3D", "BarChart", "TextLog", "TimeSeries"]
+    assert rrd_column(path, "/action", "SeriesLines:names") == [["dx", "dy", "dz", "dyaw", "gripper"]]
+    # The table: the floor inside the four walls, under the cubes' resting height.
+    (table,) = rrd_column(path, "/world/table", "Boxes3D:centers")
+    (half,) = rrd_column(path, "/world/table", "Boxes3D:half_sizes")
+    np.testing.assert_allclose(table, [[0.425, 0.0, -0.005]], atol=1e-6)
+    assert half[0][0] == pytest.approx(0.208) and half[0][1] == pytest.approx(0.383)
+    # Gripper and cube where the env itself says they are (its own info dict, not the observation).
+    info = f["sim"].env.unwrapped.compute_ob_info()
+    grippers = rrd_column(path, "/world/agent", "Points3D:positions")
+    np.testing.assert_allclose(grippers[-1], [info["proprio/effector_pos"]], atol=1e-5)
+    cubes = rrd_column(path, "/world/object", "Boxes3D:centers")
+    np.testing.assert_allclose(cubes[-1], [info["privileged/block_0_pos"]], atol=1e-5)
+    (quat,) = rrd_column(path, "/world/object", "Boxes3D:quaternions")[-1]
+    w, x, y, z = info["privileged/block_0_quat"]
+    np.testing.assert_allclose(np.abs(np.dot(quat, [x, y, z, w])), 1.0, atol=1e-5)  # same rotation, xyzw order
+    # The goal cube's pose: the task's goal position.
+    (goal_center,) = rrd_column(path, "/world/goal", "Boxes3D:centers")
+    target = f["sim"].env.unwrapped.task_infos[0]["goal_xyzs"][0]
+    np.testing.assert_allclose(goal_center[0], target, atol=0.01)
+    # Subgoals: cube positions (nearest first), their grippers, a cube chain and a gripper chain.
+    near_first = f["chain"][::-1]
+    (z,) = rrd_column(path, "/world/subgoals", "Points3D:positions")
+    np.testing.assert_allclose(z, cube_positions(near_first)[:, 0], atol=1e-6)
+    (g,) = rrd_column(path, "/world/subgoal_grippers", "Points3D:positions")
+    np.testing.assert_allclose(g, gripper_positions(near_first), atol=1e-6)
+    (strips,) = rrd_column(path, "/world/chain", "LineStrips3D:strips")
+    np.testing.assert_allclose(strips[0], [cube_positions(f["obs"])[0, 0], *z, cube_positions(f["goal"])[0, 0]],
+                               atol=1e-6)
+    np.testing.assert_allclose(strips[1], [gripper_positions(f["obs"])[0], *g], atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def ant_recording(tmp_path_factory) -> tuple[Path, dict]:
+    import mujoco
+
+    path = tmp_path_factory.mktemp("rrd") / "ant.rrd"
+    sim = Simulation("antmaze-medium-navigate-v0", seed=0)
+    rec = RunRecorder(path, env_name=sim.env_name, scene=sim.scene(), action_names=sim.action_names())
+    _, goal = sim.reset(1, seed=0)
+    rec.start_episode(1, 1, goal)
+    rng = np.random.default_rng(0)
+    headings = []
+    for t in range(15):
+        r = sim.step(rng.uniform(-1, 1, 8))
+        rec.log_step(t + 1, sim.agent_pose()[0], r.action, r.observation)
+        # Where the torso's own x axis points, by MuJoCo's rotation of the current qpos quaternion.
+        quat = sim.env.unwrapped.data.qpos[3:7].copy()
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, quat / np.linalg.norm(quat))
+        x_axis = mat.reshape(3, 3)[:, 0]
+        headings.append(x_axis[:2] / np.linalg.norm(x_axis[:2]))
+    rec.end_episode(False, 15)
+    rec.close()
+    return path, dict(headings=np.array(headings), torso=np.array(sim.agent_pose()[0]))
+
+
+def test_ant_is_an_arrow_along_its_heading_with_named_joint_channels(ant_recording):
+    from coghp_ros.rerun_log import ANT_ARROW_LENGTH
+
+    path, f = ant_recording
+    rows = rrd_rows(path)
+    assert rows[("/world/agent", "Arrows3D")] == 15 and ("/world/agent", "Points3D") not in rows
+    vectors = np.array([v[0] for v in rrd_column(path, "/world/agent", "Arrows3D:vectors")])
+    np.testing.assert_allclose(vectors[:, :2] / ANT_ARROW_LENGTH, f["headings"], atol=1e-4)
+    assert np.all(vectors[:, 2] == 0) and len(np.unique(vectors.round(3), axis=0)) > 1  # it turned
+    origins = rrd_column(path, "/world/agent", "Arrows3D:origins")
+    np.testing.assert_allclose(origins[-1][0], f["torso"], atol=1e-6)
+    (names,) = rrd_column(path, "/action", "SeriesLines:names")
+    assert names == ["hip_4", "ankle_4", "hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3"]
+    (colors,) = rrd_column(path, "/action", "SeriesLines:colors")
+    assert len(set(colors)) == 8  # eight channels, eight colours
+    (y_range,) = rrd_column(path, "/view/", "ScalarAxis:range", blueprint=True)
+    assert y_range == [[-1.05, 1.05]]  # a fixed scale: the plot does not rescale at every step

@@ -1,11 +1,14 @@
-"""The plain simulation class, without ROS: tasks, action validation, determinism, limits, success."""
+"""The plain simulation classes, without ROS: tasks, action validation, determinism, limits, success, camera,
+episode scheduling and subgoal-chain matching."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from coghp_core.errors import ConfigError
-from coghp_ros.rerun_log import chain_points
+from coghp_ros.world import chain_points
+from sim_bridge.chains import ChainMatcher
+from sim_bridge.episodes import ALL_TASKS, EpisodeResult, EpisodeSchedule, summary_line
 from sim_bridge.sim import Simulation, evaluation_seed
 
 MAZE = "pointmaze-medium-navigate-v0"
@@ -188,3 +191,117 @@ def test_cube_single_task_goal_and_workspace():
     lo, hi = sim.scene().centers[0] - sim.scene().half_sizes[0], sim.scene().centers[0] + sim.scene().half_sizes[0]
     assert np.all(position >= lo - 0.05) and np.all(position <= hi + 0.05)  # the gripper is over the table
     assert np.linalg.norm(quat) == pytest.approx(1.0)
+
+
+def test_workspace_table_is_the_floor_inside_the_walls():
+    sim = Simulation("cube-single-play-v0", seed=0)
+    table = sim.scene().table
+    m, d = sim.env.unwrapped.model, sim.env.unwrapped.data
+    x_walls = [d.geom_xpos[m.geom(f"wall_{i}").id][0] for i in (0, 2)]  # the walls at either end in x
+    y_walls = [d.geom_xpos[m.geom(f"wall_{i}").id][1] for i in (1, 3)]
+    assert table[0, 0] - table[1, 0] < min(x_walls) and table[0, 0] + table[1, 0] > max(x_walls)
+    assert table[0, 1] - table[1, 1] < min(y_walls) and table[0, 1] + table[1, 1] > max(y_walls)
+    assert table[0, 2] + table[1, 2] == pytest.approx(0.0)  # its top is the floor the cubes rest on
+    lo, hi = sim.env.unwrapped._object_sampling_bounds
+    assert np.all(table[0, :2] - table[1, :2] < lo) and np.all(table[0, :2] + table[1, :2] > hi)
+
+
+def test_action_names_per_robot(maze):
+    assert maze.action_names() == ["ballx", "bally"]
+    assert Simulation("antmaze-medium-navigate-v0").action_names() == [
+        "hip_4", "ankle_4", "hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3"]
+    assert Simulation("cube-single-play-v0").action_names() == ["dx", "dy", "dz", "dyaw", "gripper"]
+
+
+def test_camera_renders_the_scene_without_changing_the_run():
+    plain = Simulation("cube-single-play-v0", seed=0)
+    filmed = Simulation("cube-single-play-v0", seed=0, camera=(40, 30))
+    with pytest.raises(RuntimeError, match="without a camera"):
+        plain.render()
+    frames = []
+    for sim in (plain, filmed):
+        sim.reset(3, seed=7)
+    for t in range(6):
+        a = np.sin(np.arange(5) + t)
+        r1, r2 = plain.step(a), filmed.step(a)
+        frames.append(filmed.render())
+        np.testing.assert_array_equal(r1.observation, r2.observation)
+    assert frames[0].shape == (30, 40, 3) and frames[0].dtype == np.uint8
+    assert frames[0].std() > 5 and not np.array_equal(frames[0], frames[-1])  # a scene, and the arm moved
+
+
+@pytest.mark.parametrize("camera", [(0, 10), (10, 0), (-1, -1), (4096, 10)])
+def test_camera_size_out_of_range(camera):
+    with pytest.raises(ConfigError, match="camera"):
+        Simulation(MAZE, camera=camera)
+
+
+# --- episode scheduling -------------------------------------------------------------------------
+
+def test_schedule_all_tasks_runs_task_by_task_with_coghp_evals_seeds():
+    s = EpisodeSchedule(ALL_TASKS, episodes=2, num_tasks=5, seed=9)
+    assert s.total == 10
+    plan = [s.episode(n) for n in range(10)]
+    assert [(e.task_id, e.index) for e in plan] == [(t, k) for t in range(1, 6) for k in range(2)]
+    assert [e.seed for e in plan] == [evaluation_seed(9, t, k) for t in range(1, 6) for k in range(2)]
+    assert not s.finished(9) and s.finished(10)
+
+
+def test_schedule_one_task_and_unbounded_runs():
+    one = EpisodeSchedule(3, episodes=4, num_tasks=5)
+    assert one.total == 4 and [(one.episode(n).task_id, one.episode(n).index) for n in range(3)] == [(3, 0), (3, 1),
+                                                                                                       (3, 2)]
+    forever = EpisodeSchedule(ALL_TASKS, episodes=0, num_tasks=5)
+    assert forever.total == 0 and not forever.finished(10_000)
+    assert [(forever.episode(n).task_id, forever.episode(n).index) for n in (0, 4, 5, 7)] == [(1, 0), (5, 0), (1, 1),
+                                                                                              (3, 1)]
+
+
+@pytest.mark.parametrize("task, episodes", [(6, 1), (-2, 1), (1, -1)])
+def test_schedule_rejects_out_of_range(task, episodes):
+    with pytest.raises(ConfigError, match="out of range"):
+        EpisodeSchedule(task, episodes, num_tasks=5)
+
+
+def test_summary_line_counts_per_task():
+    results = [EpisodeResult(0, 1, True, 10), EpisodeResult(1, 1, False, 50), EpisodeResult(2, 2, True, 7)]
+    assert summary_line(results) == "summary: 2/3 episodes succeeded (66.7%); task 1: 1/2, task 2: 1/1"
+    assert summary_line([]) == "summary: no episode finished"
+
+
+# --- subgoal chains to the states they came from -------------------------------------------------
+
+def _state(i: int) -> np.ndarray:
+    return np.full(2, float(i))
+
+
+def test_chain_waits_for_a_later_action_then_takes_the_newest_earlier_one():
+    m = ChainMatcher()
+    assert m.action(100, _state(1), step=1) == []
+    assert m.chain(100, np.ones((2, 2))) == []  # an action stamped later may still be on its way
+    assert m.action(200, _state(2), step=2) != []  # ... it came: the chain belongs to the action at 100
+    m2 = ChainMatcher()
+    m2.action(100, _state(1), 1)
+    m2.action(150, _state(5), 5)
+    chain = np.zeros((2, 2))
+    (match,) = m2.chain(170, chain) + m2.action(300, _state(3), 3)
+    assert match.step == 5 and np.array_equal(match.state, _state(5)) and match.chain is chain
+
+
+def test_chain_before_its_action_arrives_is_matched_when_the_action_comes():
+    m = ChainMatcher()
+    assert m.chain(100, np.ones((1, 2))) == []  # the chain overtook its action on the wire
+    assert m.action(100, _state(1), step=1) == []  # equal stamps: still waiting for a later action
+    (match,) = m.action(200, _state(2), step=2)
+    assert match.step == 1
+
+
+def test_end_of_episode_settles_waiting_chains_and_drops_stale_ones():
+    m = ChainMatcher()
+    m.action(100, _state(1), 1)
+    m.chain(100, np.ones((1, 2)))
+    (last,) = m.end_episode()  # no action will follow: the last chain is recorded now
+    assert last.step == 1
+    assert m.chain(150, np.ones((1, 2))) == []  # the previous episode's late chain ...
+    assert m.action(400, _state(9), 9) == []  # ... is older than this episode's first action: dropped
+    assert m.end_episode() == []

@@ -302,13 +302,13 @@ def rrd_by_episode(path: Path, entity: str, column: str) -> dict[int, list[tuple
 def test_demo_closed_loop_replays_coghp_eval_step_for_step(ros_env, tiny_policy, tmp_path, capsys):
     import argparse
 
-    from coghp_core import demo
+    from coghp_ros import demo
     from coghp_ros.rerun_log import chain_points
 
     seed, steps = 3, 20
     rrd = tmp_path / "demo.rrd"
     args = argparse.Namespace(policy=tiny_policy, env_name=None, episodes=1, rrd=rrd, seed=seed, max_steps=steps,
-                              domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+                              domain_id=int(ros_env["ROS_DOMAIN_ID"]), camera_every=0, camera_size=(240, 240))
     assert demo.run(args) == 0
     out = capsys.readouterr().out
     for task in range(1, 6):  # 20 steps are far too few for any evaluation task's goal
@@ -350,7 +350,7 @@ def _processes_mentioning(text: str) -> list[int]:
 
 def test_demo_ctrl_c_stops_both_nodes_and_keeps_the_recording(ros_env, tiny_policy, tmp_path):
     rrd = tmp_path / "interrupted.rrd"
-    code = ("import argparse, sys; from coghp_core import demo; p = argparse.ArgumentParser(); "
+    code = ("import argparse, sys; from coghp_ros import demo; p = argparse.ArgumentParser(); "
             "demo.add_arguments(p); sys.exit(demo.run(p.parse_args(sys.argv[1:])))")
     proc = subprocess.Popen([sys.executable, "-c", code, "--policy", str(tiny_policy), "--rrd", str(rrd),
                              "--domain-id", ros_env["ROS_DOMAIN_ID"]],

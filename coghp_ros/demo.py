@@ -11,6 +11,9 @@ Which env and which policy: `--policy DIR` alone runs the policy in the env it w
 policies/pointmaze-medium-navigate); neither runs pointmaze-medium-navigate-v0 with its shipped
 policy; both must name the same OGBench environment (a stitch- and a navigate-trained policy share
 one maze, e.g. antmaze-medium-v0), otherwise the demo stops with a one-line error.
+
+Shipped policies are installed with the package (share/coghp_ros/policies, by `colcon build` or
+`pip install .`); an editable install or a source checkout reads them from the tree's policies/.
 """
 from __future__ import annotations
 
@@ -27,11 +30,30 @@ from pathlib import Path
 
 from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
 
-REPO = Path(__file__).resolve().parents[1]
-POLICIES = REPO / "policies"  # shipped policies, one directory per dataset name without "-v0"
+PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
 DATASET_KINDS = ("navigate", "stitch", "explore", "play", "noisy")
 STOP_TIMEOUT_S = 15.0
+CAMERA_EVERY = 10  # steps between camera frames in the recording (~0.2-0.3 s each to render on a CPU)
+
+
+def policy_roots() -> list[Path]:
+    """Where shipped policies may live (one directory per dataset name without "-v0"), first match wins:
+    the installed package's share directory (prefix/share/coghp_ros beside prefix/lib/pythonX/site-packages:
+    pip and colcon both lay it out so), the ament index's (a sourced ROS workspace), the source tree."""
+    here = Path(__file__).resolve()
+    roots = [here.parents[4] / "share" / PACKAGE / "policies"] if len(here.parents) > 4 else []
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            roots.append(Path(get_package_share_directory(PACKAGE)) / "policies")
+        except (PackageNotFoundError, ValueError, OSError):  # OSError: no AMENT_PREFIX_PATH (not sourced)
+            pass
+    except ImportError:
+        pass
+    roots.append(here.parents[1] / "policies")  # a source checkout (editable install)
+    return roots
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,6 +69,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed, as coghp eval --seed")
     p.add_argument("--max-steps", type=int, default=0, metavar="N",
                    help="cut each episode at N steps for a quick smoke run (0: the env's own limit)")
+    p.add_argument("--camera-every", type=int, default=CAMERA_EVERY, metavar="N",
+                   help="record MuJoCo's camera image every N steps and at each episode start (0: no images)")
+    p.add_argument("--camera-size", type=int, nargs=2, default=(240, 240), metavar=("W", "H"),
+                   help="camera image width and height in pixels")
     p.add_argument("--domain-id", type=int, default=None, metavar="ID",
                    help="ROS domain for the two nodes (default: one derived from this process, not yours)")
 
@@ -70,7 +96,10 @@ def ogbench_env(name: str) -> str:
 
 
 def shipped_policy(env_name: str) -> Path:
-    return POLICIES / env_name.removesuffix("-v0")
+    """The shipped policy directory for `env_name` (the first root that has one, else the first root's)."""
+    name = env_name.removesuffix("-v0")
+    roots = policy_roots()
+    return next((r / name for r in roots if (r / name / "policy.json").is_file()), roots[0] / name)
 
 
 def choose(env_arg: str | None, policy_arg: Path | None) -> tuple[str, Path]:
@@ -79,8 +108,9 @@ def choose(env_arg: str | None, policy_arg: Path | None) -> tuple[str, Path]:
         env_name = env_arg or DEFAULT_ENV
         policy_dir = shipped_policy(env_name)
         if not (policy_dir / "policy.json").is_file():
-            raise ConfigError(f"no shipped policy for {env_name} ({policy_dir} has none): pass --policy DIR, "
-                              f"exported from a run on {env_name} with `coghp export RUN --out DIR`")
+            raise ConfigError(f"no shipped policy for {env_name}: make one with `coghp datagen --env {env_name} "
+                              f"--out data && coghp train --env {env_name} --dataset-dir data --out runs/{env_name} "
+                              f"&& coghp export runs/{env_name} --out DIR`, then pass --policy DIR")
     else:
         policy_dir = policy_arg.expanduser().resolve()
     trained_on = policy_env(policy_dir)
@@ -139,8 +169,9 @@ def _echo(stream, out: list[str]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     env_name, policy_dir = choose(args.env_name, args.policy)
-    if args.episodes < 1 or args.max_steps < 0:
-        raise ConfigError("--episodes must be at least 1 and --max-steps at least 0")
+    if args.episodes < 1 or args.max_steps < 0 or args.camera_every < 0 or min(args.camera_size) < 1:
+        raise ConfigError("--episodes must be at least 1, --max-steps and --camera-every at least 0, "
+                          "--camera-size at least 1 1")
     rrd = args.rrd.expanduser().resolve()
     env = node_env(args.domain_id)
     print(f"demo: {env_name}, policy {policy_dir}, {args.episodes} episode(s) on each of the 5 evaluation "
@@ -162,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
                     stdout=plog, stderr=subprocess.STDOUT, **popen)
                 procs.append(policy)
                 params = dict(env=env_name, task_id=-1, episodes=args.episodes, mode="lockstep", seed=args.seed,
-                              max_steps=args.max_steps, rrd_path=rrd)
+                              max_steps=args.max_steps, rrd_path=rrd, camera_every=args.camera_every,
+                              camera_width=args.camera_size[0], camera_height=args.camera_size[1])
                 sim = subprocess.Popen([executable("sim_node"), "--ros-args",
                                         *(a for k, v in params.items() for a in ("-p", f"{k}:={v}"))],
                                        stdout=subprocess.PIPE, stderr=slog, **popen)

@@ -1,0 +1,78 @@
+"""Where the things in an OGBench state vector are in the world (metres, the sim's `map` frame).
+
+Plain NumPy, no ROS and no Rerun: the Rerun recorder, the RViz markers and the sim share it, so a
+subgoal is drawn at the same place everywhere.
+
+Layouts (read off OGBench's own observation code):
+- mazes: x, y first; the ant's torso continues with z and its orientation quaternion (w, x, y, z).
+- cube envs (manipspace, UR5e): 6 joint angles, 6 joint velocities, the effector position, cos/sin
+  of its yaw, gripper opening and contact (19 values), then per cube 9 values: position, quaternion
+  (w, x, y, z), cos/sin of its yaw. Positions are stored as (p - CUBE_CENTER) * CUBE_SCALE.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+CUBE_CENTER = np.array([0.425, 0.0, 0.0])
+CUBE_SCALE = 10.0
+EFFECTOR_POS = slice(12, 15)
+PROPRIO_DIM = 19
+PER_CUBE = 9
+CUBE_HALF_SIZE = 0.02  # OGBench's cubes are 4 cm on a side
+
+
+def is_manipulation(env_name: str) -> bool:
+    return env_name.startswith("cube-")
+
+
+def is_ant(env_name: str) -> bool:
+    return env_name.startswith("antmaze-")
+
+
+def _rows(states) -> np.ndarray:
+    return np.atleast_2d(np.asarray(states, dtype=np.float64))
+
+
+def num_cubes(obs_dim: int) -> int:
+    return (obs_dim - PROPRIO_DIM) // PER_CUBE
+
+
+def cube_positions(states) -> np.ndarray:
+    """(N, cubes, 3) world positions of every cube."""
+    s = _rows(states)
+    n = num_cubes(s.shape[1])
+    idx = PROPRIO_DIM + PER_CUBE * np.arange(n)[:, None] + np.arange(3)
+    return s[:, idx] / CUBE_SCALE + CUBE_CENTER
+
+
+def cube_quaternions_xyzw(states) -> np.ndarray:
+    """(N, cubes, 4) orientation of every cube as x, y, z, w (Rerun's and ROS's order)."""
+    s = _rows(states)
+    n = num_cubes(s.shape[1])
+    wxyz = s[:, PROPRIO_DIM + PER_CUBE * np.arange(n)[:, None] + 3 + np.arange(4)]
+    return wxyz[..., [1, 2, 3, 0]]
+
+
+def gripper_positions(states) -> np.ndarray:
+    """(N, 3) world position of the gripper (the effector site)."""
+    return _rows(states)[:, EFFECTOR_POS] / CUBE_SCALE + CUBE_CENTER
+
+
+def chain_points(env_name: str, states) -> np.ndarray:
+    """World positions (N, 3) of what a goal is about in each state (N, obs_dim).
+
+    Mazes: the agent's x, y (first two state dims) on the floor. Cube envs: the first cube's position.
+    """
+    s = _rows(states)
+    if is_manipulation(env_name):
+        return cube_positions(s)[:, 0]
+    return np.concatenate([s[:, :2], np.zeros((len(s), 1))], axis=1)
+
+
+def ant_yaw(states) -> np.ndarray:
+    """(N,) heading of the ant's torso in radians: where its x axis points in the floor plane (0 = +x).
+
+    Written so that it holds for an unnormalised quaternion (OGBench's reset noise leaves it so)."""
+    s = _rows(states)
+    w, x, y, z = s[:, 3], s[:, 4], s[:, 5], s[:, 6]
+    return np.arctan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
