@@ -1,4 +1,5 @@
 """The benchmark scripts run (tiny sizes on the CPU); their numbers are not asserted, their checks are."""
+import json
 import re
 import subprocess
 import sys
@@ -30,3 +31,26 @@ def test_device_check_without_a_gpu_says_so():
                           timeout=120)
     assert proc.returncode != 0
     assert "no CUDA device visible" in proc.stderr
+
+
+DEVICE_TRAIN = DEVICE_CHECK.parent / "device_train.py"
+SMALL = ["--", "--set", "hidden_dims=[32, 32]", "--set", "decoder_hidden_dims=[16]", "--set", "batch_size=16",
+         "--threads", "1", "--log-every", "1", "--ckpt-every", "1000"]
+
+
+def test_device_train_stops_on_time_with_a_resumable_run_and_reports_its_rate(tiny_pointmaze, tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, str(DEVICE_TRAIN), "--env", "pointmaze-medium-navigate-v0",
+                           "--minutes", "0.4", "--device", "cpu", "--dataset-dir", str(tiny_pointmaze),
+                           "--out", str(out), *SMALL], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    first = json.loads((out / "device_train.json").read_text())
+    assert first["steps"] > 0 and first["minutes"] >= 0.4 and first["updates_per_s_incl_startup"] > 0
+    assert (out / "checkpoint.pt").exists()
+    # Resume to a budget two updates further: training ends on its own and the run went on from the stop.
+    proc = subprocess.run([sys.executable, str(DEVICE_TRAIN), "--env", "pointmaze-medium-navigate-v0",
+                           "--minutes", "5", "--device", "cpu", "--out", str(out), "--resume",
+                           "--steps", str(first["steps"] + 2)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    second = json.loads((out / "device_train.json").read_text())
+    assert (second["start_step"], second["steps"]) == (first["steps"], first["steps"] + 2)
