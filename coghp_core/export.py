@@ -23,7 +23,7 @@ import numpy as np
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.errors import CheckpointError
 from coghp_core.policy_format import FORMAT_VERSION, PolicyMeta, write_policy
-from coghp_core.presets import NAVIGATION, parse_env
+from coghp_core.env_names import NAVIGATION, parse_env
 
 
 def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[float], list[float], int]:

@@ -21,7 +21,7 @@ import numpy as np
 
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.palette import GOAL_COLOR, rgb01, subgoal_colors
-from coghp_core.presets import NAVIGATION, parse_env
+from coghp_core.env_names import NAVIGATION, parse_env
 
 # Known metrics.csv columns: (panel title, y label). Others are drawn under their own name.
 PANELS: dict[str, tuple[str, str]] = {

@@ -18,10 +18,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from coghp_core.env_names import MANIPULATION, NAVIGATION, parse_env, parse_env_name
 from coghp_core.errors import ConfigError
-
-NAVIGATION = ("pointmaze", "antmaze", "humanoidmaze")
-MANIPULATION = ("cube", "scene", "puzzle")
 
 _COGHP_NAV = {
     "medium": dict(feature_dim=32, num_subgoals=1, subgoal_steps=25, subgoal_weight=0.04),
@@ -53,14 +51,6 @@ _DDPG_ALPHA = {
 }
 
 
-def parse_env(env_name: str) -> tuple[str, str | None]:
-    """('pointmaze', 'medium') for 'pointmaze-medium-navigate-v0'; ('cube', 'single') for cubes; (domain, None) else."""
-    parts = env_name.split("-")
-    domain = parts[0].removeprefix("visual")
-    size = parts[1] if len(parts) > 2 else None
-    return domain, size
-
-
 # The authors' released code: its defaults (H 1, k 25, feature_dim 32, goal "concat", lr 3e-4,
 # discount 0.99) and what every README command changes, keyed by (domain, size).
 _AUTHORS_CODE = dict(update_scheme="joint", subgoal_loss_mean=True, causal_mixer="transposed",
@@ -81,8 +71,8 @@ _AUTHORS_README = {
 
 
 def _coghp_authors(env_name: str) -> dict[str, Any]:
-    domain, size = parse_env(env_name)
-    key = (domain, size)  # ("scene", "play") for scene-play-v0
+    name = parse_env_name(env_name)
+    key = (name.domain, name.size or name.kind)  # ("scene", "play") for scene-play-v0: scenes have no size
     if key not in _AUTHORS_README:
         known = ", ".join(f"{d}-{s}" for d, s in _AUTHORS_README)
         raise ConfigError(f"the authors' README has no command for {env_name} (it has {known}); "
@@ -110,7 +100,7 @@ def _coghp(env_name: str, preset: str) -> dict[str, Any]:
 def _baseline(agent: str, env_name: str) -> dict[str, Any]:
     """OGBench's published command line for `agent` on `env_name`, as config overrides."""
     domain, size = parse_env(env_name)
-    kind = env_name.split("-")[-2] if env_name.count("-") >= 2 else None  # navigate | stitch | explore | play | noisy
+    kind = parse_env_name(env_name).kind  # navigate | stitch | explore | play | noisy
     if kind in ("stitch", "explore"):
         raise ConfigError(f"{env_name}: OGBench's {kind} commands draw half the actor goals at random "
                           "(actor_p_randomgoal 0.5), which these samplers do not implement; use --preset none")

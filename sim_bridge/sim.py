@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coghp_core.env_names import parse_env_name
 from coghp_core.envs import make_env
 from coghp_core.errors import ConfigError
 
 RANDOM_GOAL = 0
-SUPPORTED_PREFIXES = ("pointmaze-", "antmaze-", "cube-")
+SUPPORTED_DOMAINS = ("pointmaze", "antmaze", "cube")
 MAX_CAMERA_SIZE = 2048  # pixels per side
 
 
@@ -64,9 +65,10 @@ class Simulation:
     def __init__(self, env_name: str, seed: int = 0, max_steps: int = 0, camera: tuple[int, int] = (0, 0)) -> None:
         """`max_steps`: end episodes earlier than the env's registered limit (0: the limit itself).
         `camera`: (width, height) in pixels of the frames `render()` returns ((0, 0): no renderer)."""
-        if not env_name.startswith(SUPPORTED_PREFIXES):
+        name = parse_env_name(env_name)
+        if name.domain not in SUPPORTED_DOMAINS or name.visual:  # state-based envs only
             raise ConfigError(f"unsupported env {env_name!r}: use an OGBench dataset name starting with "
-                              f"{', '.join(SUPPORTED_PREFIXES)} (e.g. pointmaze-medium-navigate-v0)")
+                              f"{', '.join(SUPPORTED_DOMAINS)} (e.g. pointmaze-medium-navigate-v0)")
         width, height = (int(v) for v in camera)
         if (width == 0) != (height == 0) or not (0 <= width <= MAX_CAMERA_SIZE and 0 <= height <= MAX_CAMERA_SIZE):
             raise ConfigError(f"camera {width}x{height} out of range: width and height 1..{MAX_CAMERA_SIZE} "

@@ -13,6 +13,7 @@ import numpy as np
 import ogbench
 
 from coghp_core.data.generate import PROCEDURES, SUPPORTED
+from coghp_core.env_names import parse_env_name
 from coghp_core.errors import ConfigError, DatasetError
 
 REQUIRED_KEYS = ("observations", "actions", "terminals")
@@ -23,13 +24,7 @@ _READ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, K
 
 def dataset_file_name(env_name: str) -> str:
     """The file stem OGBench reads for a dataset name (single-task and oracle-rep variants share files)."""
-    splits = env_name.split("-")
-    if "singletask" in splits:
-        pos = splits.index("singletask")
-        return "-".join(splits[:pos] + splits[-1:])
-    if "oraclerep" in splits:
-        return "-".join(splits[:-2] + splits[-1:])
-    return env_name
+    return parse_env_name(env_name).dataset_stem
 
 
 def dataset_path(env_name: str, dataset_dir: str | Path, val: bool = False) -> Path:

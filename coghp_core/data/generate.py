@@ -26,6 +26,7 @@ import numpy as np
 import ogbench  # noqa: F401  (registers the OGBench environments with gymnasium)
 from tqdm import tqdm
 
+from coghp_core.env_names import parse_env_name
 from coghp_core.errors import ConfigError, DatasetError
 
 
@@ -41,7 +42,7 @@ class Procedure:
 
     @property
     def needs_expert(self) -> bool:
-        return self.env_id.startswith("antmaze")
+        return parse_env_name(self.env_id).domain == "antmaze"
 
 
 def _procedures() -> dict[str, Procedure]:
@@ -344,7 +345,7 @@ def _make_oracles(env: gymnasium.Env, proc: Procedure) -> dict[str, Any]:
     from ogbench.manipspace.oracles.plan.drawer_plan import DrawerPlanOracle
     from ogbench.manipspace.oracles.plan.window_plan import WindowPlanOracle
 
-    family = proc.env_id.split("-")[0]
+    family = parse_env_name(proc.env_id).domain
     if proc.kind == "noisy":
         markov = {"env": env, "min_norm": MARKOV_MIN_NORM}
         if family == "cube":
@@ -386,7 +387,7 @@ def _scene_episode_healthy(qpos: np.ndarray) -> bool:
 def _collect_manipulation(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int,
                           progress: tqdm) -> list[dict[str, np.ndarray]]:
     oracles = _make_oracles(env, proc)
-    family = proc.env_id.split("-")[0]
+    family = parse_env_name(proc.env_id).domain
     p_random = P_RANDOM_ACTION[family] if proc.kind == "noisy" else 0.0
     has_buttons = hasattr(env.unwrapped, "_cur_button_states")
     episodes: list[dict[str, np.ndarray]] = []
