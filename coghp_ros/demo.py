@@ -28,11 +28,11 @@ import tempfile
 import threading
 from pathlib import Path
 
+from coghp_core.env_names import parse_env_name
 from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
 
 PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
-DATASET_KINDS = ("navigate", "stitch", "explore", "play", "noisy")
 STOP_TIMEOUT_S = 15.0
 CAMERA_EVERY = 10  # steps between camera frames in the recording (~0.2-0.3 s each to render on a CPU)
 
@@ -40,9 +40,11 @@ CAMERA_EVERY = 10  # steps between camera frames in the recording (~0.2-0.3 s ea
 def policy_roots() -> list[Path]:
     """Where shipped policies may live (one directory per dataset name without "-v0"), first match wins:
     the installed package's share directory (prefix/share/coghp_ros beside prefix/lib/pythonX/site-packages:
-    pip and colcon both lay it out so), the ament index's (a sourced ROS workspace), the source tree."""
+    pip and colcon both lay it out so), the source tree (an editable install: newer than any copy), the
+    ament index's share directory (a sourced ROS workspace laid out otherwise)."""
     here = Path(__file__).resolve()
     roots = [here.parents[4] / "share" / PACKAGE / "policies"] if len(here.parents) > 4 else []
+    roots.append(here.parents[1] / "policies")
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
@@ -52,7 +54,6 @@ def policy_roots() -> list[Path]:
             pass
     except ImportError:
         pass
-    roots.append(here.parents[1] / "policies")  # a source checkout (editable install)
     return roots
 
 
@@ -91,8 +92,7 @@ def policy_env(policy_dir: Path) -> str:
 def ogbench_env(name: str) -> str:
     """The OGBench environment a dataset name runs in: antmaze-medium-navigate-v0 -> antmaze-medium-v0
     (as `ogbench.make_env_and_datasets` maps it); an env id stays as it is."""
-    parts = name.split("-")
-    return "-".join(parts[:-2] + parts[-1:]) if len(parts) >= 3 and parts[-2] in DATASET_KINDS else name
+    return parse_env_name(name).env_id
 
 
 def shipped_policy(env_name: str) -> Path:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from coghp_core.env_names import parse_env_name
+
 CUBE_CENTER = np.array([0.425, 0.0, 0.0])
 CUBE_SCALE = 10.0
 EFFECTOR_POS = slice(12, 15)
@@ -22,11 +24,11 @@ CUBE_HALF_SIZE = 0.02  # OGBench's cubes are 4 cm on a side
 
 
 def is_manipulation(env_name: str) -> bool:
-    return env_name.startswith("cube-")
+    return parse_env_name(env_name).domain == "cube"
 
 
 def is_ant(env_name: str) -> bool:
-    return env_name.startswith("antmaze-")
+    return parse_env_name(env_name).domain == "antmaze"
 
 
 def _rows(states) -> np.ndarray:
