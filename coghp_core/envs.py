@@ -38,6 +38,12 @@ def make_env(env_name: str, **kwargs: Any) -> gymnasium.Env:
     return env
 
 
+def episode_seed(seed: int, task_id: int, episode: int) -> int:
+    """The reset seed of episode `episode` (from 0) of evaluation task `task_id`: `coghp eval`, `coghp demo`
+    and sim_node all use it, so an episode replays the same wherever it runs."""
+    return seed + 1000 * task_id + episode
+
+
 def reset_env(env: gymnasium.Env, seed: int, options: dict[str, Any]) -> tuple[np.ndarray, dict]:
     """A reset that replays exactly: OGBench draws maze start/goal noise from numpy's global RNG and
     manipulation goals from the action space, so both are seeded along with the env."""

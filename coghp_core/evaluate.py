@@ -17,7 +17,7 @@ import torch
 from tqdm import tqdm
 
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
-from coghp_core.envs import make_env, reset_env
+from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import ConfigError
 
 ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
@@ -34,11 +34,6 @@ def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
         return {k: v.cpu().numpy() for k, v in out.items()}
 
     return act
-
-
-def episode_seed(seed: int, task_id: int, episode: int) -> int:
-    """The reset seed of episode `episode` of `task_id` (sim_node uses the same, so runs replay)."""
-    return seed + 1000 * task_id + episode
 
 
 def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = True,

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from coghp_core.errors import ConfigError
-from sim_bridge.sim import evaluation_seed
+from coghp_core.envs import episode_seed
 
 ALL_TASKS = -1
 
@@ -44,7 +44,7 @@ class EpisodeSchedule:
             task, k = 1 + n // self.episodes, n % self.episodes
         else:  # unbounded: cycle through the tasks one episode at a time
             task, k = 1 + n % self.num_tasks, n // self.num_tasks
-        return Episode(task, k, evaluation_seed(self.seed, task, k))
+        return Episode(task, k, episode_seed(self.seed, task, k))
 
     def finished(self, completed: int) -> bool:
         return bool(self.total) and completed >= self.total

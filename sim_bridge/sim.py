@@ -47,12 +47,6 @@ class StepResult:
         return self.terminated or self.truncated
 
 
-def evaluation_seed(seed: int, task_id: int, episode: int) -> int:
-    """Seed of the `episode`-th episode (from 0) of a task: `coghp eval`'s convention, so that the
-    ROS loop replays exactly the episodes `coghp eval` runs."""
-    return seed + 1000 * task_id + episode
-
-
 class Simulation:
     """One OGBench environment, made by dataset name (e.g. `pointmaze-medium-navigate-v0`).
 

@@ -26,7 +26,7 @@ from coghp_core.evaluate import episode_seed, run_task
 from coghp_core.runtime import Policy
 from coghp_core.train import TrainSpec, make_config, train
 from coghp_ros import demo
-from sim_bridge.sim import Simulation, evaluation_seed
+from sim_bridge.sim import Simulation
 from test_sim_node import rrd_by_episode
 
 ANT = "antmaze-medium-navigate-v0"
@@ -237,7 +237,7 @@ def test_simulation_facts_for_the_ant():
     sim = Simulation(ANT, seed=0)
     assert (sim.max_episode_steps, sim.obs_dim, sim.action_dim, sim.num_tasks) == (1000, OBS, ACT, 5)
     assert sim.dt == pytest.approx(sim.env.unwrapped.dt) and sim.dt > 0
-    obs, goal = sim.reset(3, seed=evaluation_seed(0, 3, 0))
+    obs, goal = sim.reset(3, seed=episode_seed(0, 3, 0))
     info = sim.env.unwrapped.task_infos[2]
     assert goal.shape == (OBS,) and np.abs(goal[:2] - np.asarray(info["goal_xy"])).max() <= 1.0
     # /sim/pose: the torso's position and its orientation (MuJoCo wxyz -> ROS xyzw), normalised.
@@ -260,7 +260,7 @@ def test_simulation_replays_coghp_evals_episode_loop_bit_for_bit(ant_policy, one
     for task in (1, 5):
         ref = eval_trace(policy, task, seed, steps)
         sim = Simulation(ANT, max_steps=steps)
-        obs, goal = sim.reset(task, seed=evaluation_seed(seed, task, 0))
+        obs, goal = sim.reset(task, seed=episode_seed(seed, task, 0))
         np.testing.assert_array_equal(goal, ref["goal"])
         observations, actions = [obs], []
         while not sim.done:

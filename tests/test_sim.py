@@ -9,7 +9,8 @@ from coghp_core.errors import ConfigError
 from coghp_ros.world import chain_points
 from sim_bridge.chains import ChainMatcher
 from sim_bridge.episodes import ALL_TASKS, EpisodeResult, EpisodeSchedule, summary_line
-from sim_bridge.sim import Simulation, evaluation_seed
+from coghp_core.envs import episode_seed
+from sim_bridge.sim import Simulation
 
 MAZE = "pointmaze-medium-navigate-v0"
 
@@ -74,11 +75,12 @@ def _rollout(sim: Simulation, tasks: list[int], steps: int) -> list[np.ndarray]:
     return out
 
 
-def test_evaluation_seed_is_coghp_evals():
-    from coghp_core.evaluate import episode_seed
+def test_episode_seed_is_one_function_for_eval_and_the_sim():
+    import coghp_core.evaluate
+    import sim_bridge.episodes
 
-    assert evaluation_seed(0, 1, 0) == 1000 and evaluation_seed(7, 3, 4) == 3011
-    assert all(evaluation_seed(s, t, k) == episode_seed(s, t, k) for s in (0, 5) for t in range(6) for k in (0, 9))
+    assert episode_seed(0, 1, 0) == 1000 and episode_seed(7, 3, 4) == 3011
+    assert coghp_core.evaluate.episode_seed is episode_seed is sim_bridge.episodes.episode_seed
 
 
 def test_seeded_reset_replays_the_episode(maze):
@@ -243,7 +245,7 @@ def test_schedule_all_tasks_runs_task_by_task_with_coghp_evals_seeds():
     assert s.total == 10
     plan = [s.episode(n) for n in range(10)]
     assert [(e.task_id, e.index) for e in plan] == [(t, k) for t in range(1, 6) for k in range(2)]
-    assert [e.seed for e in plan] == [evaluation_seed(9, t, k) for t in range(1, 6) for k in range(2)]
+    assert [e.seed for e in plan] == [episode_seed(9, t, k) for t in range(1, 6) for k in range(2)]
     assert not s.finished(9) and s.finished(10)
 
 

@@ -21,7 +21,8 @@ from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
 
 from coghp_ros.messages import subgoals_to_msg
-from sim_bridge.sim import Simulation, evaluation_seed
+from coghp_core.envs import episode_seed
+from sim_bridge.sim import Simulation
 
 SIM_NODE = str(Path(sys.executable).with_name("sim_node"))
 ENV = "pointmaze-medium-navigate-v0"
@@ -44,7 +45,7 @@ def bad_action(i: int):
 def reference_episode(task: int) -> tuple[np.ndarray, list, list[np.ndarray], bool]:
     """The same episode in-process: goal, the actions sent, observations after each step, success."""
     sim = Simulation(ENV)
-    obs, goal = sim.reset(task, seed=evaluation_seed(SEED, task, 0))
+    obs, goal = sim.reset(task, seed=episode_seed(SEED, task, 0))
     actions, observations = [], [obs]
     while not sim.done:
         a = bad_action(len(actions))
@@ -185,7 +186,7 @@ def test_lockstep_episode_matches_the_plain_simulation(ros_env, procs, tmp_path)
 
 
 def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, procs):
-    first, goal = Simulation(ENV).reset(1, seed=evaluation_seed(SEED, 1, 0))
+    first, goal = Simulation(ENV).reset(1, seed=episode_seed(SEED, 1, 0))
     client = Client([[1.0, 0.0]] * 2)
     try:
         proc = start_sim(ros_env, task_id=1, episodes=0)
@@ -264,7 +265,7 @@ def coghp_eval_traces(policy_dir: Path, seed: int, steps: int) -> dict[int, dict
     import ogbench
     import torch
 
-    from coghp_core.evaluate import episode_seed, run_task
+    from coghp_core.evaluate import run_task
     from coghp_core.runtime import Policy
 
     threads = torch.get_num_threads()
