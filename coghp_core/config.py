@@ -22,16 +22,16 @@ C = TypeVar("C")
 def _type_name(tp: Any) -> str:
     if typing.get_origin(tp) is tuple:
         item = typing.get_args(tp)[0]
-        return "a list of " + {int: "integers", float: "numbers", str: "strings"}.get(item, str(item))
+        return "a list of " + {int: "integers", float: "finite numbers", str: "strings"}.get(item, str(item))
     if typing.get_origin(tp) is dict:
         return "an object"
-    return {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(tp, str(tp))
+    return {int: "an integer", float: "a finite number", bool: "true or false", str: "a string"}.get(tp, str(tp))
 
 
 def coerce(key: str, value: Any, tp: Any) -> Any:
     """`value` as type `tp` (bool, int, float, str, tuple[X, ...], dict[str, X] or X | None); ConfigError otherwise."""
     def bad() -> ConfigError:
-        return ConfigError(f"config key {key} must be {_type_name(tp)}, got {value!r}")
+        return ConfigError(f"{key} must be {_type_name(tp)}, got {value!r}")
 
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -47,7 +47,10 @@ def coerce(key: str, value: Any, tp: Any) -> Any:
         if not isinstance(value, (list, tuple)):
             raise bad()
         item = typing.get_args(tp)[0]
-        return tuple(coerce(key, v, item) for v in value)
+        try:
+            return tuple(coerce(key, v, item) for v in value)
+        except ConfigError:
+            raise bad() from None
     if tp is bool:
         if isinstance(value, bool):
             return value
@@ -82,7 +85,11 @@ def from_dict(cls: type[C], values: dict[str, Any]) -> C:
     for key in values:
         if key not in known:
             raise unknown_key_error(cls, key)
-    cfg = cls(**{k: coerce(k, v, hints[k]) for k, v in values.items()})
+    try:
+        typed = {k: coerce(k, v, hints[k]) for k, v in values.items()}
+    except ConfigError as exc:
+        raise ConfigError(f"config key {exc}") from None
+    cfg = cls(**typed)
     if hasattr(cfg, "validate"):
         cfg.validate()
     return cfg

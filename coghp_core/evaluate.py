@@ -1,4 +1,4 @@
-"""Evaluate a run or checkpoint with OGBench's protocol.
+"""Evaluate a run, a checkpoint or an exported policy directory with OGBench's protocol.
 
 The 5 evaluation tasks (`env.reset(options=dict(task_id=i))`), success = `info['success']` at the
 end of the episode, the environment's own step limit, deterministic actions (temperature 0).
@@ -7,8 +7,10 @@ All episodes of a task step together: the policy runs once per step for every li
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +20,8 @@ from tqdm import tqdm
 
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
-from coghp_core.errors import ConfigError
+from coghp_core.errors import CheckpointError, ConfigError
+from coghp_core.policy_format import is_policy_dir
 
 ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
 NUM_TASKS = 5
@@ -34,6 +37,40 @@ def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
         return {k: v.cpu().numpy() for k, v in out.items()}
 
     return act
+
+
+def policy_act_fn(policy, temperature: float = 0.0, seed: int = 0) -> ActFn:
+    """Wrap an exported policy's batched `act_batch` (the networks the ROS node runs) as an ActFn."""
+    gen = torch.Generator().manual_seed(seed)
+    return lambda obs, goals: policy.act_batch(obs, goals, temperature, gen)
+
+
+@dataclass
+class Evaluable:
+    """What `coghp eval` and `coghp plot` act with: a trained run or an exported policy."""
+    act: ActFn
+    env_name: str
+    agent: str
+    step: int  # training updates behind it
+
+
+def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0) -> Evaluable:
+    """A run directory, its checkpoint.pt, or a policy directory made by `coghp export`."""
+    if is_policy_dir(path):
+        from coghp_core.runtime import Policy
+
+        policy = Policy.load(path, num_threads=0)  # 0: leave the caller's --threads alone
+        m = policy.meta
+        return Evaluable(policy_act_fn(policy, temperature, seed), m.env_name, m.agent, m.training_step)
+    try:
+        payload = load_checkpoint(path)
+    except CheckpointError as exc:
+        if Path(path).exists():
+            raise
+        raise CheckpointError(f"{path} does not exist: pass a run directory, its checkpoint.pt, or a policy "
+                              "directory made by `coghp export`") from exc
+    agent = build_agent(payload, with_optimizers=False)
+    return Evaluable(agent_act_fn(agent, temperature, seed), payload["env_name"], payload["agent"], int(payload["step"]))
 
 
 def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = True,
@@ -128,7 +165,8 @@ def parse_tasks(text: str | None) -> list[int] | None:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_path", metavar="RUN_OR_CHECKPOINT", help="run directory or checkpoint.pt")
+    p.add_argument("run_path", metavar="RUN_OR_POLICY",
+                   help="run directory, its checkpoint.pt, or a policy directory made by coghp export")
     p.add_argument("--episodes", type=int, default=50, help="episodes per task (OGBench's paper protocol: 50)")
     p.add_argument("--tasks", help="comma-separated evaluation task ids (default: 1,2,3,4,5)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (episode k of task t: seed + 1000 t + k)")
@@ -139,15 +177,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
 
 
+def check_json_target(path: Path) -> None:
+    """Refuse a --json target that cannot be written before spending minutes evaluating."""
+    if path.is_dir():
+        raise ConfigError(f"--json {path} is a directory: pass a file name, e.g. {path / 'eval.json'}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"--json {path}: folder {parent} does not exist; create it or choose another path")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"--json {path}: folder {parent} is not writable; choose another path")
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.threads < 0:
+        raise ConfigError(f"--threads must be at least 0, got {args.threads}")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.json_out:
+        check_json_target(Path(args.json_out))
     if args.threads:
         torch.set_num_threads(args.threads)
-    payload = load_checkpoint(args.run_path)
-    agent = build_agent(payload, with_optimizers=False)
-    env_name = args.env_name or payload["env_name"]
-    result = evaluate(agent, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
+    source = load_evaluable(args.run_path, args.temperature, args.seed)
+    env_name = args.env_name or source.env_name
+    result = evaluate(source.act, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
                       temperature=args.temperature, batched=not args.unbatched)
-    result["step"] = int(payload["step"])
+    result["step"] = source.step
     print(format_table(result))
     print(f"{result['episodes_per_s']} episodes/s, {result['wall_time_s']} s")
     if args.json_out:

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from coghp_core.checkpoint import build_agent, load_checkpoint
+from coghp_core.errors import RunError
+from coghp_core.policy_format import is_policy_dir
 from coghp_core.palette import GOAL_COLOR, rgb01, subgoal_colors
 from coghp_core.env_names import NAVIGATION, parse_env
 
@@ -276,22 +277,21 @@ def draw_rollout(ax, env, trace: dict[str, np.ndarray], every: int, cmap: str = 
 
 def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> list[Path]:
     from coghp_core.envs import make_env
-    from coghp_core.evaluate import evaluate
+    from coghp_core.evaluate import evaluate, load_evaluable
 
-    payload = load_checkpoint(run)
-    env_name = payload["env_name"]
+    source = load_evaluable(run)  # a run or an exported policy directory
+    env_name = source.env_name
     if parse_env(env_name)[0] not in NAVIGATION:
         return []
-    agent = build_agent(payload, with_optimizers=False)
-    res = evaluate(agent, env_name, tasks=tasks, episodes=1, record=True, show_progress=False)
+    res = evaluate(source.act, env_name, tasks=tasks, episodes=1, record=True, show_progress=False)
     env = make_env(env_name)
     paths = []
     for task_id, trace in res["traces"].items():
         fig = rollout_figure(env, trace, every, title=(
-            f"{payload['agent']} on {env_name}, task {task_id}: "
+            f"{source.agent} on {env_name}, task {task_id}: "
             + (f"reached the goal in {len(trace['actions'])} steps" if res["tasks"][task_id]["success"] > 0
                else f"did not reach the goal ({len(trace['actions'])} steps)")
-            + f"\npolicy after {payload['step']:,} updates; subgoal chain every {every} steps"))
+            + f"\npolicy after {source.step:,} updates; subgoal chain every {every} steps"))
         paths.append(_save(fig, out / f"rollout_task{task_id}.png"))
     env.close()
     return paths
@@ -309,18 +309,24 @@ def rollout_figure(env, trace: dict[str, np.ndarray], every: int, title: str):
 
 
 def plot_run(run: Path, out: Path, tasks: list[int] | None, every: int = 100) -> list[Path]:
-    """Everything `coghp plot` draws for a run into `out`: the curves, then the rollouts of `tasks`."""
+    """Everything `coghp plot` draws for a run into `out`: the curves, then the rollouts of `tasks`
+    (an exported policy directory has no curves: its rollouts only)."""
+    policy = is_policy_dir(run)
+    if not policy and not (run / "metrics.csv").is_file():
+        raise RunError(f"no run at {run} (no metrics.csv): pass a directory made by coghp train, coghp expert "
+                       "train or coghp export")
     out.mkdir(parents=True, exist_ok=True)
     if (run / "expert-checkpoint.pt").exists():
         return [plot_expert_curves(run, out)]
-    made = [plot_curves(run, out)]
+    made = [] if policy else [plot_curves(run, out)]
     if tasks:
         made += plot_rollouts(run, out, tasks, every)
     return made
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train or coghp expert train")
+    p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train or coghp expert train, "
+                   "or a policy directory made by coghp export (rollouts only)")
     p.add_argument("--out", help="output folder (default: RUN/plots)")
     p.add_argument("--tasks", default="1,2,3,4,5", help="evaluation tasks to draw rollouts for ('' for none)")
     p.add_argument("--every", type=int, default=100, help="draw the subgoal chain every N steps of the rollout")

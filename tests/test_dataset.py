@@ -157,6 +157,31 @@ def test_non_finite(nav_dir: Path) -> None:
     _expect_error(nav_dir, str(path), "'actions'", "2 non-finite")
 
 
+def test_a_finite_value_far_outside_the_env_is_caught(nav_dir: Path) -> None:
+    """One 1e30 passes the finiteness check but drives every loss to inf (issue 17)."""
+    path = nav_dir / f"{NAV}.npz"
+    observations = _arrays(path)["observations"]
+    observations[123, 1] = 1e30
+    _rewrite(path, observations=observations)
+    _expect_error(nav_dir, str(path), "'observations' holds 1e+30 at step 123", "far outside")
+
+
+def test_actions_outside_the_action_bounds_are_caught(nav_dir: Path) -> None:
+    path = nav_dir / f"{NAV}-val.npz"
+    actions = _arrays(path)["actions"]
+    actions[5, 0] = 3.0
+    _rewrite(path, actions=actions)
+    _expect_error(nav_dir, str(path), "'actions' holds 3 at step 5", "[-1, 1]")
+
+
+def test_actions_of_another_size_than_the_envs_are_caught(nav_dir: Path) -> None:
+    """A pointmaze dataset with 3-D actions would train an agent whose policy cannot drive the 2-D env."""
+    path = nav_dir / f"{NAV}.npz"
+    actions = _arrays(path)["actions"]
+    _rewrite(path, actions=np.concatenate([actions, actions[:, :1]], axis=1))
+    _expect_error(nav_dir, str(path), "actions of shape (3,)", "(2,)", "another environment")
+
+
 def test_no_terminal(nav_dir: Path) -> None:
     path = nav_dir / f"{NAV}.npz"
     _rewrite(path, terminals=np.zeros(6 * 1001, dtype=bool))

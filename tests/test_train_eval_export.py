@@ -199,3 +199,43 @@ def test_evaluation_counts_success_at_episode_end():
     assert sum(manual) >= 2
     full = evaluate(oracle, ENV, tasks=[1, 2], episodes=2, show_progress=False)
     assert full["overall"] >= 0.5 and set(full["tasks"]) == {1, 2}
+
+
+def test_metrics_reach_disk_at_every_log_step_not_only_at_checkpoints(tiny_pointmaze, tmp_path, monkeypatch):
+    from coghp_core.data.sampling import GoalSampler
+
+    class Killed(BaseException):
+        pass
+
+    real_sample, calls = GoalSampler.sample, []
+
+    def dies_at_the_fourth_batch(self, n, rng):
+        calls.append(1)
+        if len(calls) == 4:
+            raise Killed
+        return real_sample(self, n, rng)
+
+    monkeypatch.setattr(GoalSampler, "sample", dies_at_the_fourth_batch)
+    run = tmp_path / "r"
+    with pytest.raises(Killed):
+        train(TrainSpec(env_name=ENV, steps=10, dataset_dir=str(tiny_pointmaze), out=str(run), overrides=SMALL,
+                        log_every=1, ckpt_every=100, threads=1, precision="fp32", tensorboard=False),
+              show_progress=False)
+    assert not (run / "checkpoint.pt").exists()
+    assert [r["step"] for r in csv.DictReader((run / "metrics.csv").open())] == ["1", "2", "3"]
+
+
+def test_tensorboard_events_mirror_metrics_csv_and_can_be_turned_off(tiny_pointmaze, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = train(spec(tiny_pointmaze, tmp_path / "on", 4), show_progress=False)  # TensorBoard on by default
+    events = EventAccumulator(str(run))
+    events.Reload()
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    logged = events.Scalars("value/loss")
+    assert [e.step for e in logged] == [int(r["step"]) for r in rows] == [2, 4]
+    np.testing.assert_allclose([e.value for e in logged], [float(r["value/loss"]) for r in rows], rtol=1e-5)
+    assert "speed/updates_per_s" in events.Tags()["scalars"]
+    off = train(TrainSpec(**dict(spec(tiny_pointmaze, tmp_path / "off", 2).__dict__, tensorboard=False)),
+                show_progress=False)
+    assert not list(off.glob("events.out.tfevents.*"))

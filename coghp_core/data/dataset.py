@@ -124,11 +124,42 @@ def load(env_name: str, dataset_dir: str | Path, **kwargs: Any) -> tuple[gymnasi
     Datasets are OGBench's regular (non-compact) dicts with `next_observations` unless `kwargs`
     says `compact_dataset=True`; other `kwargs` go to ogbench (e.g. `add_info`) and the env.
     """
-    check_files(env_name, dataset_dir)
+    paths = check_files(env_name, dataset_dir)
     options: dict[str, Any] = {"compact_dataset": False, **kwargs}
     try:
-        return ogbench.make_env_and_datasets(env_name, dataset_dir=str(Path(dataset_dir).expanduser()), **options)
+        env, train, val = ogbench.make_env_and_datasets(env_name, dataset_dir=str(Path(dataset_dir).expanduser()),
+                                                        **options)
     except gymnasium.error.Error as exc:
         raise ConfigError(f"cannot make the environment for {env_name!r}: {exc}") from None
+    for path, data in zip(paths, (train, val)):
+        check_against_env(env, data, path, _fix(env_name, dataset_dir))
+    return env, train, val
+
+
+# No OGBench state comes near this (maze coordinates are tens, velocities tens, pixels 0..255): a
+# value beyond it is a damaged file, and it would drive every loss to inf.
+FAR = 1e6
+
+
+def check_against_env(env: gymnasium.Env, data: dict[str, np.ndarray], path: Path, fix: str) -> None:
+    """The dataset's observations and actions fit the env: same sizes, values inside its ranges."""
+    def bad(problem: str) -> DatasetError:
+        return DatasetError(f"dataset file {path} {problem}; {fix}")
+
+    for key, space in (("observations", env.observation_space), ("actions", env.action_space)):
+        if not isinstance(space, gymnasium.spaces.Box) or key not in data:
+            continue
+        array = data[key]
+        if array.shape[1:] != space.shape:
+            raise bad(f"has {key} of shape {array.shape[1:]}, but {env.spec.id if env.spec else 'the env'} "
+                      f"has {space.shape}: it was made for another environment")
+        low = np.where(np.isfinite(space.low), space.low, -FAR)
+        high = np.where(np.isfinite(space.high), space.high, FAR)
+        slack = 1e-3 * (high - low)  # float rounding at the bounds is not damage
+        outside = (array < low - slack) | (array > high + slack)
+        if outside.any():
+            row, col = np.argwhere(outside)[0]
+            raise bad(f"key {key!r} holds {array[row, col]:.6g} at step {row}, far outside the env's range "
+                      f"[{low[col]:.6g}, {high[col]:.6g}] (value {col})")
 
 
