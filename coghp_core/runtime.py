@@ -290,7 +290,9 @@ class Policy:
         _check_output_shapes(meta, actor)
         # CoGHP acts through the flattened batch-1 forward unless asked not to (or its backbone has none).
         self._fast = None
-        if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer":
+        # The batch-1 fast path covers the paper's network (mixer, Gaussian subgoal head).
+        if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer" \
+                and actor.cfg.subgoal_components == 1:
             with torch.no_grad():
                 self._fast = _FastCoGHPActor(actor)
         self._exact = exact

@@ -34,7 +34,7 @@ from torch import nn
 
 from coghp_core.agents.batch import to_device
 from coghp_core.errors import CheckpointError, ConfigError
-from coghp_core.nets.heads import GaussianHead, gaussian_log_prob
+from coghp_core.nets.heads import GaussianHead, MixtureHead, gaussian_log_prob, mixture_log_prob, mixture_select
 from coghp_core.nets.mixer import CAUSAL_MIXERS, MixerBackbone
 from coghp_core.nets.mlp import MLP, Encoder
 from coghp_core.nets.transformer import TransformerBackbone
@@ -75,6 +75,9 @@ class CoGHPConfig:
     gelu: str = "none"
     # Method.
     num_subgoals: int = 1  # H (0..10)
+    # K: 1 is the paper's Gaussian subgoal head; K > 1 a mixture of K unit-variance Gaussians (not in the
+    # paper: multimodal subgoals), whose heaviest component is the subgoal at temperature 0.
+    subgoal_components: int = 1
     subgoal_steps: int = 25  # k
     generation_order: str = "reverse"  # z_H first ("reverse", the paper) or z_1 first ("forward")
     teacher_forcing: bool = True
@@ -101,6 +104,10 @@ class CoGHPConfig:
                 raise ConfigError(f"{name}={getattr(self, name)!r} is not one of {', '.join(allowed)}")
         if not 0 <= self.num_subgoals <= 10:
             raise ConfigError(f"num_subgoals must be in 0..10, got {self.num_subgoals}")
+        if not 1 <= self.subgoal_components <= 16:
+            raise ConfigError(f"subgoal_components must be in 1..16, got {self.subgoal_components}")
+        if self.subgoal_components > 1 and not self.teacher_forcing:
+            raise ConfigError("a mixture subgoal head (subgoal_components > 1) needs teacher_forcing=true")
         if self.subgoal_steps < 1 or self.batch_size < 1 or self.feature_dim < 1:
             raise ConfigError("subgoal_steps, batch_size and feature_dim must be positive")
         return self
@@ -140,7 +147,8 @@ class ChainOfGoalsPolicy(nn.Module):
                                           cfg.causal_mixer, cfg.mixer_layer_norm, cfg.gelu, cfg.layer_norm_eps)
         else:
             self.backbone = TransformerBackbone(self.num_tokens, f, cfg.transformer_layers)
-        self.subgoal_head = GaussianHead(f, cfg.hidden_dims, f, cfg.gelu)
+        self.subgoal_head = (GaussianHead(f, cfg.hidden_dims, f, cfg.gelu) if cfg.subgoal_components == 1
+                             else MixtureHead(f, cfg.hidden_dims, f, cfg.subgoal_components, cfg.gelu))
         self.action_head = GaussianHead(f, cfg.hidden_dims, action_dim, cfg.gelu)
 
     def embed(self, obs: torch.Tensor, goal: torch.Tensor, value: GoalConditionedValue) -> tuple[torch.Tensor, torch.Tensor]:
@@ -154,35 +162,51 @@ class ChainOfGoalsPolicy(nn.Module):
         rest = self.init_tokens[j:].unsqueeze(0).expand(b, -1, -1)
         return torch.cat([e_o.unsqueeze(1), e_g.unsqueeze(1), filled, rest.to(e_o.dtype)], dim=1)
 
-    def teacher_forced(self, e_o: torch.Tensor, e_g: torch.Tensor, gen_latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def teacher_forced_heads(self, e_o: torch.Tensor, e_g: torch.Tensor, gen_latents: torch.Tensor):
         """All H + 1 generation steps in one backbone call, slots filled with ground-truth latents.
 
-        gen_latents: (B, H, F) in generation order. Returns subgoal means (B, H, F) in generation
-        order and the action mean (B, A).
+        gen_latents: (B, H, F) in generation order. Returns the subgoal head's output in generation
+        order (Gaussian: means (B, H, F); mixture: means (B, H, K, F) and logits (B, H, K)) and the
+        action mean (B, A).
         """
         b, h = gen_latents.shape[:2]
         steps = [self.tokens(e_o, e_g, gen_latents[:, :j]) for j in range(h + 1)]
         out = self.backbone(torch.cat(steps, dim=0)).view(h + 1, b, self.num_tokens, -1)
         # Step j reads the hidden state at slot j (position 2 + j); the action step at position H + 2.
         idx = torch.arange(h + 1, device=out.device)  # CPU indices would cost an H2D copy (a sync) on CUDA
-        picked = out[idx, :, 2 + idx]  # (H + 1, B, F)
-        sub_means = self.subgoal_head(picked[:h]).transpose(0, 1) if h else picked.new_zeros(b, 0, e_o.shape[-1])
-        return sub_means, self.action_head(picked[h])
+        picked = out[idx, :, 2 + idx].transpose(0, 1)  # (B, H + 1, F)
+        sub = self.subgoal_head(picked[:, :h])
+        return sub, self.action_head(picked[:, h])
+
+    def teacher_forced(self, e_o: torch.Tensor, e_g: torch.Tensor, gen_latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Like `teacher_forced_heads`, with each subgoal as generation picks it at temperature 0 (B, H, F)."""
+        sub, action = self.teacher_forced_heads(e_o, e_g, gen_latents)
+        return (sub if self.cfg.subgoal_components == 1 else mixture_select(*sub)), action
 
     def generate(self, e_o: torch.Tensor, e_g: torch.Tensor, temperature: float = 0.0,
-                 generator: torch.Generator | None = None, grad_through_samples: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 generator: torch.Generator | None = None, grad_through_samples: bool = False,
+                 subgoal_noise: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Autoregressive generation. Returns (subgoal means, subgoal samples, action mean + noise).
 
         Latent means/samples are (B, H, F) in generation order. With temperature 0 the samples are
-        the means (OGBench's deterministic evaluation).
+        the means (OGBench's deterministic evaluation). `subgoal_noise` > 0 adds N(0, sigma^2) to
+        every generated latent before later steps and the action see it (the paper's "-noise"
+        ablation).
         """
         b, h = e_o.shape[0], self.cfg.num_subgoals
         filled = e_o.new_zeros(b, 0, e_o.shape[-1])
         means = []
         for j in range(h):
             hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + j]
-            mean = self.subgoal_head(hid)
-            z = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device) if temperature > 0 else mean
+            if self.cfg.subgoal_components == 1:
+                mean = self.subgoal_head(hid)
+                z = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device) if temperature > 0 else mean
+            else:
+                mix = self.subgoal_head(hid)
+                mean = mixture_select(*mix)
+                z = mixture_select(*mix, temperature, generator) if temperature > 0 else mean
+            if subgoal_noise > 0:
+                z = z + subgoal_noise * torch.randn(z.shape, generator=generator, dtype=z.dtype, device=z.device)
             means.append(mean)
             filled = torch.cat([filled, (z if grad_through_samples else z.detach()).unsqueeze(1)], dim=1)
         hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + h]
@@ -308,8 +332,12 @@ class CoGHPAgent:
             e_o = self.policy.state_encoder(obs)
             if e_g is None:
                 e_g = self.policy.state_encoder(goals)
+            mixture = None
             if cfg.teacher_forcing:
-                sub_gen, act_mean = self.policy.teacher_forced(e_o, e_g, to_generation_order(latents, cfg.generation_order))
+                sub_gen, act_mean = self.policy.teacher_forced_heads(e_o, e_g, to_generation_order(latents, cfg.generation_order))
+                if cfg.subgoal_components > 1:
+                    mixture = tuple(from_generation_order(x.float(), cfg.generation_order) for x in sub_gen)
+                    sub_gen = mixture_select(*sub_gen)
             else:
                 sub_gen, _, act_mean = self.policy.generate(e_o, e_g, temperature=1.0, grad_through_samples=True)
             decoded = self.decoder(latents.detach())
@@ -325,7 +353,7 @@ class CoGHPAgent:
         sub_loss = obs.new_zeros(())
         if h:
             w_h = torch.exp(cfg.subgoal_alpha * adv_h).clamp(max=cfg.adv_clip)
-            logp_h = gaussian_log_prob(sub_means, target_lat)  # (B, H)
+            logp_h = gaussian_log_prob(sub_means, target_lat) if mixture is None else mixture_log_prob(*mixture, target_lat)
             per_step = -(w_h * logp_h).mean(dim=0)  # (H,) far->near
             sub_loss = cfg.subgoal_weight * (self.subgoal_weights() * per_step).sum()
             if cfg.subgoal_loss_mean:
@@ -369,14 +397,14 @@ class CoGHPAgent:
     # ---- acting --------------------------------------------------------------------------
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,
-            generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+            generator: torch.Generator | None = None, subgoal_noise: float = 0.0) -> dict[str, torch.Tensor]:
         """Batched actions (clipped to [-1, 1]), subgoal latents and decoded subgoals, far->near.
 
         Always fp32, whatever the training precision: evaluation then computes exactly what the
-        exported runtime computes on a robot.
+        exported runtime computes on a robot. `subgoal_noise`: see `ChainOfGoalsPolicy.generate`.
         """
         e_o, e_g = self.policy.embed(obs, goals, self.value)
-        _, filled, action = self.policy.generate(e_o, e_g, temperature, generator)
+        _, filled, action = self.policy.generate(e_o, e_g, temperature, generator, subgoal_noise=subgoal_noise)
         latents = from_generation_order(filled, self.cfg.generation_order)
         return {"actions": action.clamp(-1.0, 1.0), "latents": latents, "subgoals": self.decoder(latents)}
 

@@ -60,10 +60,10 @@ class CoGHPSeparateAgent(CoGHPAgent):
 
     @torch.inference_mode()
     def act(self, obs: torch.Tensor, goals: torch.Tensor, temperature: float = 0.0,
-            generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+            generator: torch.Generator | None = None, subgoal_noise: float = 0.0) -> dict[str, torch.Tensor]:
         # fp32 like CoGHPAgent.act, whatever the training precision.
         e_o, e_g = self.policy.embed(obs, goals, self.value)
-        _, filled, _ = self.policy.generate(e_o, e_g, temperature, generator)
+        _, filled, _ = self.policy.generate(e_o, e_g, temperature, generator, subgoal_noise=subgoal_noise)
         latents = from_generation_order(filled, self.cfg.generation_order)  # far -> near
         mean = self.low_actor(torch.cat([obs, latents[:, -1]], dim=-1))
         decoded = self.decoder(latents)
