@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from coghp_core.agents import agent_entry
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import CheckpointError, ConfigError
@@ -27,13 +28,15 @@ ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
 NUM_TASKS = 5
 
 
-def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0) -> ActFn:
-    """Wrap an agent's batched `act` as numpy in -> numpy out."""
+def agent_act_fn(agent, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0) -> ActFn:
+    """Wrap an agent's batched `act` as numpy in -> numpy out; `subgoal_noise` > 0 (hierarchical agents)
+    adds N(0, subgoal_noise^2) to every generated subgoal latent (the paper's "-noise" ablation)."""
     gen = torch.Generator(device=agent.device).manual_seed(seed)  # sampling noise is drawn on the agent's device
+    extra = {"subgoal_noise": subgoal_noise} if subgoal_noise else {}
 
     def act(obs: np.ndarray, goals: np.ndarray) -> dict[str, np.ndarray]:
         out = agent.act(torch.as_tensor(obs, dtype=torch.float32, device=agent.device),
-                        torch.as_tensor(goals, dtype=torch.float32, device=agent.device), temperature, gen)
+                        torch.as_tensor(goals, dtype=torch.float32, device=agent.device), temperature, gen, **extra)
         return {k: v.cpu().numpy() for k, v in out.items()}
 
     return act
@@ -54,8 +57,12 @@ class Evaluable:
     step: int  # training updates behind it
 
 
-def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0) -> Evaluable:
+def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0) -> Evaluable:
     """A run directory, its checkpoint.pt, or a policy directory made by `coghp export`."""
+    if subgoal_noise < 0:
+        raise ConfigError(f"--subgoal-noise must be at least 0, got {subgoal_noise}")
+    if is_policy_dir(path) and subgoal_noise:
+        raise ConfigError(f"--subgoal-noise needs the run that made {path} (its checkpoint), not the exported policy")
     if is_policy_dir(path):
         from coghp_core.runtime import Policy
 
@@ -69,8 +76,12 @@ def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0) ->
             raise
         raise CheckpointError(f"{path} does not exist: pass a run directory, its checkpoint.pt, or a policy "
                               "directory made by `coghp export`") from exc
+    if subgoal_noise and not agent_entry(payload["agent"]).hierarchical:
+        raise ConfigError(f"--subgoal-noise needs a hierarchical agent (coghp, coghp-separate, hiql); {path} is "
+                          f"{payload['agent']}")
     agent = build_agent(payload, with_optimizers=False)
-    return Evaluable(agent_act_fn(agent, temperature, seed), payload["env_name"], payload["agent"], int(payload["step"]))
+    return Evaluable(agent_act_fn(agent, temperature, seed, subgoal_noise), payload["env_name"], payload["agent"],
+                     int(payload["step"]))
 
 
 def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = True,
@@ -175,6 +186,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", dest="json_out", help="write the results as JSON here")
     p.add_argument("--env", dest="env_name", help="evaluate on another env than the one trained on")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--subgoal-noise", type=float, default=0.0, metavar="SIGMA",
+                   help="add N(0, SIGMA^2) to every generated subgoal latent (hierarchical agents, from a run; "
+                        "the paper's -noise ablation)")
 
 
 def check_json_target(path: Path) -> None:
@@ -197,11 +211,13 @@ def run(args: argparse.Namespace) -> int:
         check_json_target(Path(args.json_out))
     if args.threads:
         torch.set_num_threads(args.threads)
-    source = load_evaluable(args.run_path, args.temperature, args.seed)
+    source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise)
     env_name = args.env_name or source.env_name
     result = evaluate(source.act, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
                       temperature=args.temperature, batched=not args.unbatched)
     result["step"] = source.step
+    if args.subgoal_noise:
+        result["subgoal_noise"] = args.subgoal_noise
     print(format_table(result))
     print(f"{result['episodes_per_s']} episodes/s, {result['wall_time_s']} s")
     if args.json_out:

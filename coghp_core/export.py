@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from coghp_core.agents import agent_entry
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.errors import CheckpointError
 from coghp_core.policy_format import FORMAT_VERSION, PolicyMeta, write_policy
@@ -52,7 +53,7 @@ def goal_template(env_name: str) -> tuple[list[float], list[int] | None, list[fl
 def acting_modules(agent, agent_name: str) -> dict[str, Any]:
     """The modules acting needs: CoGHP's lean set (phi, mixer policy, decoder), or for any other
     agent every module but the target networks."""
-    if agent_name == "coghp":
+    if agent_entry(agent_name).lean_export:
         return {"goal_rep": agent.value.goal_rep, "policy": agent.policy, "decoder": agent.decoder}
     return {k: m for k, m in agent.modules().items() if not k.startswith("target")}
 

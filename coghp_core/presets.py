@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from coghp_core.agents import AGENTS, agent_entry
 from coghp_core.env_names import MANIPULATION, NAVIGATION, parse_env, parse_env_name
 from coghp_core.errors import ConfigError
 
@@ -40,7 +41,7 @@ ABLATIONS = {
 
 PRESETS = ("paper", "authors", "reference-code", *ABLATIONS)
 
-BASELINES = ("gcbc", "gcivl", "gciql", "qrl", "crl", "hiql")
+BASELINES = tuple(name for name, entry in AGENTS.items() if entry.presets == "ogbench")
 # OGBench's published DDPG+BC coefficients (gciql, qrl, crl) per domain / dataset kind.
 _DDPG_ALPHA = {
     "pointmaze": dict(gciql=0.003, qrl=0.0003, crl=0.03),
@@ -128,11 +129,12 @@ def resolve(agent: str, env_name: str, preset: str) -> dict[str, Any]:
         return {}
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)} or none")
-    if agent in ("coghp", "coghp-separate"):  # coghp-separate: the separate-actor ablation (its own agent)
+    family = agent_entry(agent).presets
+    if family == "coghp":  # coghp-separate too: the separate-actor ablation (its own agent)
         if preset in ABLATIONS:
             return dict(_coghp(env_name, "paper"), **ABLATIONS[preset])
         return _coghp(env_name, preset)
-    if agent in BASELINES:
+    if family == "ogbench":
         if preset in ABLATIONS:
             raise ConfigError(f"{preset} is a CoGHP ablation; baselines take paper, authors, reference-code or none")
         return _baseline(agent, env_name)

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from coghp_core.agents import agent_entry
 from coghp_core.agents.coghp import ChainOfGoalsPolicy, CoGHPConfig, from_generation_order
 from coghp_core.errors import CheckpointError, CoGHPError
 from coghp_core.nets.mlp import MLP, Encoder
@@ -318,7 +319,7 @@ class Policy:
         """
         meta, state = read_policy(path)
         try:
-            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if meta.agent == "coghp"
+            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if agent_entry(meta.agent).lean_export
                      else _AgentActor(meta, meta.agent, meta.config))
         except CoGHPError as exc:
             raise CheckpointError(f"{Path(path) / META_NAME}: {exc}") from None

@@ -29,10 +29,10 @@ from tqdm import tqdm
 
 from coghp_core import config as typed_config
 from coghp_core import presets
-from coghp_core.agents import AGENTS, get_agent
+from coghp_core.agents import AGENTS, entry_for_config, get_agent
 from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, load_checkpoint, non_finite_tensor,
                                    save_checkpoint, write_json)
-from coghp_core.data.sampling import GoalSampler, GoalSampling
+from coghp_core.data.sampling import GoalSampler
 from coghp_core.errors import ConfigError, Interrupted, RunError, TrainingDiverged
 from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
 
@@ -148,12 +148,8 @@ def make_config(spec: TrainSpec):
 
 
 def sampler_for(cfg, dataset: dict[str, np.ndarray]) -> GoalSampler:
-    if hasattr(cfg, "make_sampler"):  # agents with extra goal rules (HIQL's low-level goals)
-        return cfg.make_sampler(dataset)
-    return GoalSampler(dataset, GoalSampling(
-        discount=cfg.discount, value_p_curgoal=cfg.value_p_curgoal, value_p_trajgoal=cfg.value_p_trajgoal,
-        value_p_randomgoal=cfg.value_p_randomgoal, num_subgoals=getattr(cfg, "num_subgoals", 0),
-        subgoal_steps=getattr(cfg, "subgoal_steps", 1)))
+    """The training sampler the registry names for the agent whose config `cfg` is."""
+    return entry_for_config(cfg).sampler(cfg, dataset)
 
 
 class StopFlag:

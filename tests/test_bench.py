@@ -185,20 +185,77 @@ def test_subgoal_noise_act_fn_matches_act_at_zero_and_perturbs_the_chain():
     import torch
 
     from coghp_core.agents import get_agent
+    from coghp_core.evaluate import agent_act_fn
 
     torch.manual_seed(0)
     coghp_kw = dict(hidden_dims=(16,), feature_dim=4, decoder_hidden_dims=(8,), num_subgoals=2)
     for name, kw in [("coghp", coghp_kw),
                      ("coghp", dict(coghp_kw, precision="bf16")),  # acts in fp32 whatever it trained in
+                     ("coghp-separate", coghp_kw),
                      ("hiql", dict(actor_hidden_dims=(16,), value_hidden_dims=(16,), rep_dim=4, decoder_hidden_dims=(8,)))]:
         agent_cls, cfg_cls = get_agent(name)
         agent = agent_cls(2, 2, cfg_cls(**kw), seed=0)
         obs, goals = np.random.default_rng(0).normal(size=(2, 4, 2)).astype(np.float32)
         want = agent.act(torch.from_numpy(obs), torch.from_numpy(goals))["actions"].numpy()
-        np.testing.assert_allclose(bench.noisy_subgoal_act_fn(agent, 0.0)(obs, goals)["actions"], want, atol=1e-6)
-        noisy = bench.noisy_subgoal_act_fn(agent, 1.0, seed=3)(obs, goals)["actions"]
+        np.testing.assert_allclose(agent_act_fn(agent, subgoal_noise=0.0)(obs, goals)["actions"], want, atol=1e-6)
+        noisy = agent_act_fn(agent, seed=3, subgoal_noise=1.0)(obs, goals)["actions"]
         assert not np.allclose(noisy, want)
         assert np.abs(noisy).max() <= 1.0
+        np.testing.assert_array_equal(noisy, agent_act_fn(agent, seed=3, subgoal_noise=1.0)(obs, goals)["actions"])
+
+
+def test_noise_cells_run_coghp_eval_subgoal_noise(tmp_path):
+    (tmp_path / "s.toml").write_text(suite_text(tmp_path))
+    suite = bench.load_suite(tmp_path / "s.toml")
+    noisy = next(c for c in bench.cells(suite) if c.method.label == "HIQL-noise")
+    (cmd,) = bench.cell_commands(noisy, tmp_path)
+    assert cmd[1:4] == ["-m", "coghp_core.cli", "eval"] and cmd[4] == str(noisy.run_dir(tmp_path))
+    assert cmd[cmd.index("--subgoal-noise") + 1] == "0.5"
+    assert cmd[cmd.index("--json") + 1] == str(noisy.result_path(tmp_path).with_suffix(".eval.json"))
+
+
+def test_eval_subgoal_noise_is_refused_where_it_cannot_apply(tiny_pointmaze, tmp_path, capsys):
+    from coghp_core.train import TrainSpec, train
+
+    run = train(TrainSpec(env_name=ENV, agent="gcbc", steps=2, dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "r"),
+                          overrides={"actor_hidden_dims": [8], "batch_size": 8}, log_every=1, ckpt_every=2, threads=1),
+                show_progress=False)
+    assert cli(["eval", str(run), "--subgoal-noise", "0.5", "--episodes", "1"]) == 2
+    assert "needs a hierarchical agent" in capsys.readouterr().err
+
+
+def test_ray_cells_reserve_a_bounded_number_of_cpus(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    requested = []
+
+    class FakeRay(types.ModuleType):
+        def is_initialized(self):
+            return True
+
+        def remote(self, **options):
+            requested.append(options)
+            return lambda fn: types.SimpleNamespace(remote=lambda *a: ("ran", a[0].seed))
+
+        def get(self, refs):
+            return refs
+
+    monkeypatch.setitem(sys.modules, "ray", FakeRay("ray"))
+    for threads, cpus in ((0, 1), (1, 1), (3, 3)):
+        (tmp_path / "s.toml").write_text(suite_text(tmp_path).replace("threads = 1", f"threads = {threads}"))
+        suite = bench.load_suite(tmp_path / "s.toml")
+        assert bench.cell_cpus(suite) == cpus
+        done = bench.grid._run_ray(bench.cells(suite)[:2], tmp_path, "auto")
+        assert done == [("ran", 0), ("ran", 0)] and requested.pop() == {"num_cpus": cpus}
+
+
+def test_recorded_command_comes_from_the_arguments_not_sys_argv(tiny_pointmaze, tmp_path, monkeypatch):
+    (tmp_path / "s.toml").write_text(suite_text(tiny_pointmaze))
+    monkeypatch.setattr("sys.argv", ["python", "something", "else"])
+    out = tmp_path / "out"
+    assert cli(["bench", "--suite", str(tmp_path / "s.toml"), "--out", str(out), "--report-only"]) == 0
+    assert f"coghp bench --suite {tmp_path / 's.toml'} --out {out}" in (out / "results.md").read_text()
 
 
 def test_precision_suite_differs_only_in_precision_and_passes_it_to_train(tmp_path):

@@ -87,3 +87,11 @@ class GoalSampler:
             "actor_goals": obs[actor_goal_idxs],
             "subgoal_targets": obs[subgoal_idxs],  # (B, H, obs_dim), far -> near
         }
+
+
+def goal_sampler(cfg, dataset: dict[str, np.ndarray]) -> GoalSampler:
+    """The sampler an agent config asks for: its goal mixture, and H subgoals k steps apart if it has them."""
+    return GoalSampler(dataset, GoalSampling(
+        discount=cfg.discount, value_p_curgoal=cfg.value_p_curgoal, value_p_trajgoal=cfg.value_p_trajgoal,
+        value_p_randomgoal=cfg.value_p_randomgoal, num_subgoals=getattr(cfg, "num_subgoals", 0),
+        subgoal_steps=getattr(cfg, "subgoal_steps", 1)))
