@@ -42,9 +42,9 @@ def policy_roots() -> list[Path]:
     the installed package's share directory (prefix/share/coghp_ros beside prefix/lib/pythonX/site-packages:
     pip and colcon both lay it out so), the source tree (an editable install: newer than any copy), the
     ament index's share directory (a sourced ROS workspace laid out otherwise)."""
-    here = Path(__file__).resolve()
+    here = Path(__file__).absolute()  # where it is installed (a symlink install points into the sources)
     roots = [here.parents[4] / "share" / PACKAGE / "policies"] if len(here.parents) > 4 else []
-    roots.append(here.parents[1] / "policies")
+    roots.append(Path(__file__).resolve().parents[1] / "policies")
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 

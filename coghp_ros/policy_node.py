@@ -227,7 +227,8 @@ class PolicyNode(LifecycleNode):
         c = self.controller
         if self._marker_pub.get_subscription_count():
             self._marker_pub.publish(subgoal_markers(c.observation, out.subgoals, c.goal, c.meta.xy_indices,
-                                                     self._frame_id, self.get_clock().now().to_msg()))
+                                                     self._frame_id, self.get_clock().now().to_msg(),
+                                                     env_name=c.meta.env_name))
         if self._recorder is not None:
             self._recorder.log(c.observation, c.goal, out.action, out.subgoals)
 

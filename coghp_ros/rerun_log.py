@@ -184,7 +184,7 @@ class RunRecorder:
             if scene.kind == "maze":  # nearly top-down, tilted a little so "up" stays well defined
                 position = center + [0.0, -0.35 * extent, 1.1 * extent]
             else:  # the arm from the front-side, as OGBench's own camera sees it
-                position = center + [1.3 * extent, -0.9 * extent, 0.8 * extent]
+                position = center + [0.85 * extent, -0.65 * extent, 0.55 * extent]
             eye = rrb.EyeControls3D(position=position, look_target=center, eye_up=[0.0, 0.0, 1.0])
         window = rrb.VisibleTimeRange("step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-ACTION_WINDOW),
                                       end=rrb.TimeRangeBoundary.cursor_relative())

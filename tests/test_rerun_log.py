@@ -202,7 +202,7 @@ def test_cube_recording_draws_the_arm_the_cube_and_both_chains(cube_recording):
 
     path, f = cube_recording
     rows = rrd_rows(path)
-    assert rows[("/camera", "EncodedImage")] == 3
+    assert rows[("/camera", "EncodedImage")] == 3 and rows[("/world/table", "Boxes3D")] == 1
     assert rows[("/world/object", "Boxes3D")] == rows[("/world/agent", "Points3D")] == 4
     views = rrd_column(path, "/view/", "ViewBlueprint:class_identifier", blueprint=True)
     assert sorted(v[0] for v in views) == ["2D", "3D", "BarChart", "TextLog", "TimeSeries"]
@@ -279,3 +279,20 @@ def test_ant_is_an_arrow_along_its_heading_with_named_joint_channels(ant_recordi
     assert len(set(colors)) == 8  # eight channels, eight colours
     (y_range,) = rrd_column(path, "/view/", "ScalarAxis:range", blueprint=True)
     assert y_range == [[-1.05, 1.05]]  # a fixed scale: the plot does not rescale at every step
+
+
+def test_policy_node_recording_of_the_arm_draws_the_gripper_not_the_cube(cube_recording, tmp_path):
+    """policy_node's recorder has only observations: the gripper and the cube come out of the state."""
+    from coghp_ros.node_rerun import make_recorder
+
+    _, f = cube_recording
+    rec = make_recorder("save", str(tmp_path / "node.rrd"), "cube-single-play-v0")
+    for state in f["states"]:
+        rec.log(state, f["goal"], np.zeros(5, dtype=np.float32), f["chain"])
+    rec.close()
+    from coghp_ros.world import cube_positions, gripper_positions
+
+    agents = rrd_column(tmp_path / "node.rrd", "/world/agent", "Points3D:positions")
+    np.testing.assert_allclose([a[0] for a in agents], gripper_positions(f["states"]), atol=1e-6)
+    cubes = rrd_column(tmp_path / "node.rrd", "/world/object", "Boxes3D:centers")
+    np.testing.assert_allclose([c[0] for c in cubes], cube_positions(f["states"])[:, 0], atol=1e-6)

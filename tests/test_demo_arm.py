@@ -1,0 +1,166 @@
+"""`coghp demo` with the arm (cube-single-noisy-v0): the closed ROS loop, its recording, shipped-policy lookup.
+
+The policy is a real one made by the real datagen → train → export path, from a tiny generated cube
+dataset and two updates: untrained, so only the plumbing and the drawing are under test.
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import re
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coghp_core.cli import main as cli
+from coghp_core.runtime import Policy
+from coghp_ros import demo
+from coghp_ros.world import cube_positions, gripper_positions
+from coghp_core.envs import episode_seed
+from sim_bridge.sim import Simulation
+from test_sim_node import rrd_by_episode
+
+CUBE = "cube-single-noisy-v0"
+RERUN = str(Path(sys.executable).with_name("rerun"))
+REPO = Path(__file__).resolve().parents[1]
+CHUNK = re.compile(r"^Chunk\(\S+\) with (\d+) rows .* - (\S+) - data columns: \[(.*)\]$")
+
+
+@pytest.fixture(scope="module")
+def cube_policy(tmp_path_factory) -> Path:
+    from coghp_core.data.generate import generate
+    from coghp_core.export import export
+    from coghp_core.train import TrainSpec, train
+
+    out = tmp_path_factory.mktemp("cube")
+    generate(CUBE, out / "data", episodes=2, seed=0, show_progress=False, max_episode_steps=120)
+    small = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 16, "num_subgoals": 2}
+    run = train(TrainSpec(env_name=CUBE, steps=2, dataset_dir=str(out / "data"), out=str(out / "run"),
+                          overrides=small, log_every=10, ckpt_every=10, threads=1), show_progress=False)
+    return export(run, out / "policy")
+
+
+def rrd_print_rows(path: Path) -> Counter:
+    """Rows per (entity, archetype) as the `rerun rrd print` command reports them."""
+    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
+    text = subprocess.run([RERUN, "rrd", "print", str(path)], check=True, capture_output=True, text=True).stdout
+    rows: Counter = Counter()
+    for line in text.splitlines():
+        m = CHUNK.match(line)
+        if m:
+            for archetype in {c.split(":")[0] for c in m.group(3).split()}:
+                rows[(m.group(2), archetype)] += int(m.group(1))
+    return rows
+
+
+def test_demo_runs_the_arm_and_records_the_robot(ros_env, cube_policy, tmp_path, capsys, monkeypatch):
+    from PIL import Image
+
+    seed, steps, every, (w, h) = 4, 6, 3, (64, 48)
+    rrd = tmp_path / "arm.rrd"
+    args = argparse.Namespace(policy=None, env_name=CUBE, episodes=1, rrd=rrd, seed=seed, max_steps=steps,
+                              domain_id=int(ros_env["ROS_DOMAIN_ID"]), camera_every=every, camera_size=(w, h))
+    # `--env` alone takes the shipped policy for the arm: here the tiny one, as if it were installed.
+    roots = tmp_path / "share"
+    shutil.copytree(cube_policy, roots / "cube-single-noisy")
+    monkeypatch.setattr(demo, "policy_roots", lambda: [roots])
+    assert demo.run(args) == 0
+    out = capsys.readouterr().out
+    assert f"demo: {CUBE}, policy {roots / 'cube-single-noisy'}" in out
+    for task in range(1, 6):
+        assert f"episode {task}/5 task {task}: failure after {steps} steps" in out
+    assert "summary: 0/5 episodes succeeded (0.0%)" in out
+
+    rows = rrd_print_rows(rrd)
+    total = 5 * steps
+    assert rows[("/camera", "EncodedImage")] == 5 * (1 + steps // every)  # each episode's start, then every 3rd
+    assert rows[("/world/table", "Boxes3D")] == 1 and rows[("/world/scene", "Boxes3D")] == 1
+    assert rows[("/world/goal", "Boxes3D")] == 5  # the goal cube's pose, once per episode
+    assert rows[("/world/object", "Boxes3D")] == rows[("/world/agent", "Points3D")] == total
+    assert rows[("/action", "Scalars")] == total and rows[("/action", "SeriesLines")] == 1
+    chains = rows[("/world/subgoals", "Points3D")]
+    assert chains >= 5 * (steps - 1) and rows[("/world/subgoal_grippers", "Points3D")] == chains
+    assert rows[("/world/chain", "LineStrips3D")] == chains
+
+    # A person sees a real JPEG of the scene at the configured size.
+    blobs = rrd_by_episode(rrd, "/camera", "EncodedImage:blob")
+    image = Image.open(io.BytesIO(bytes(blobs[1][0][1][0])))
+    assert image.format == "JPEG" and image.size == (w, h)
+    assert np.asarray(image).std() > 5  # a rendered scene, not a blank frame
+
+    # Everything drawn is where the replayed simulation and policy put it.
+    policy = Policy.load(roots / "cube-single-noisy", num_threads=1)
+    actions = rrd_by_episode(rrd, "/action", "Scalars:scalars")
+    grippers = rrd_by_episode(rrd, "/world/agent", "Points3D:positions")
+    cubes = rrd_by_episode(rrd, "/world/object", "Boxes3D:centers")
+    goals = rrd_by_episode(rrd, "/world/goal", "Boxes3D:centers")
+    subgoals = dict(rrd_by_episode(rrd, "/world/subgoals", "Points3D:positions"))
+    sub_grippers = rrd_by_episode(rrd, "/world/subgoal_grippers", "Points3D:positions")
+    strips = rrd_by_episode(rrd, "/world/chain", "LineStrips3D:strips")
+    sim = Simulation(CUBE, max_steps=steps)
+    checked = 0
+    for episode, task in enumerate(range(1, 6), start=1):
+        obs, goal = sim.reset(task, seed=episode_seed(seed, task, 0))
+        np.testing.assert_allclose(goals[episode][0][1], cube_positions(goal)[0], atol=1e-5)
+        first_step = actions[episode][0][0] - 1
+        chain_at = {s: (z, g, st) for (s, z), (_, g), (_, st) in zip(subgoals.get(episode, []), sub_grippers[episode],
+                                                                      strips[episode], strict=True)}
+        for t, (_, action) in enumerate(actions[episode]):
+            out_ = policy.act(obs, goal)
+            np.testing.assert_array_equal(action, out_.action.astype(np.float64))
+            if first_step + t in chain_at:
+                z, g, (cube_strip, gripper_strip) = chain_at[first_step + t]
+                near_first = out_.subgoals[::-1]
+                np.testing.assert_allclose(z, cube_positions(near_first)[:, 0], atol=1e-5)
+                np.testing.assert_allclose(g, gripper_positions(near_first), atol=1e-5)
+                np.testing.assert_allclose(cube_strip, [cube_positions(obs)[0, 0], *cube_positions(near_first)[:, 0],
+                                                        cube_positions(goal)[0, 0]], atol=1e-5)
+                np.testing.assert_allclose(gripper_strip, [gripper_positions(obs)[0], *gripper_positions(near_first)],
+                                           atol=1e-5)
+                checked += 1
+            obs = sim.step(action).observation
+            np.testing.assert_allclose(grippers[episode][t][1][0], gripper_positions(obs)[0], atol=1e-5)
+            np.testing.assert_allclose(grippers[episode][t][1][0], sim.agent_pose()[0], atol=1e-5)
+            np.testing.assert_allclose(cubes[episode][t][1][0], cube_positions(obs)[0, 0], atol=1e-5)
+    assert checked == chains
+
+
+def test_demo_without_a_shipped_policy_says_how_to_make_one(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(demo, "policy_roots", lambda: [tmp_path])
+    assert cli(["demo", "--env", CUBE]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith(f"coghp demo: error: no shipped policy for {CUBE}: make one with ")
+    assert f"`coghp datagen --env {CUBE} --out data && coghp train --env {CUBE} --dataset-dir data" in err
+
+
+def test_shipped_policies_come_from_the_installed_share_directory(tmp_path):
+    """A non-editable `pip install .` (into a prefix): the demo finds its policies without the source tree."""
+    src = tmp_path / "src"
+    skip = {".git", ".venv", "data", "runs", "logs_local", "build", "install", "log", "__pycache__", ".pytest_cache"}
+    shutil.copytree(REPO, src, ignore=lambda d, names: [n for n in names if n in skip or n.endswith(".egg-info")])
+    prefix = tmp_path / "prefix"
+    # --ignore-installed: without it pip would first uninstall the venv's own (editable) coghp_ros.
+    subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                    "--ignore-installed", "--prefix", str(prefix), str(src)], check=True, capture_output=True,
+                   timeout=600)
+    assert Path(sys.executable).with_name("sim_node").exists()  # the venv's install is untouched
+    shutil.rmtree(src)  # nothing may come from the tree it was built from
+    site = next(prefix.glob("lib/python3*/site-packages"))
+    code = ("from coghp_ros import demo; print(demo.__file__); "
+            "print(demo.choose(None, None)[1]); print(demo.choose('antmaze-medium-navigate-v0', None)[1])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(site)}).stdout.split()
+    assert Path(out[0]).is_relative_to(site)
+    share = prefix / "share" / "coghp_ros" / "policies"
+    assert out[1:] == [str(share / "pointmaze-medium-navigate"), str(share / "antmaze-medium-navigate")]
+    for name in ("pointmaze-medium-navigate", "antmaze-medium-navigate"):
+        assert (share / name / "policy.json").read_bytes() == (REPO / "policies" / name / "policy.json").read_bytes()
+
+
+def test_source_checkout_reads_the_trees_policies():
+    assert demo.shipped_policy(demo.DEFAULT_ENV) == REPO / "policies" / "pointmaze-medium-navigate"
