@@ -9,6 +9,7 @@ import pytest
 
 from coghp_core import cli
 from coghp_core.data import generate as gen
+from coghp_core.data.procedures import PROCEDURES
 from coghp_core.errors import ConfigError, DatasetError
 
 NAV = "pointmaze-medium-navigate-v0"
@@ -240,7 +241,7 @@ def test_cli_help_lists_datasets(capsys: pytest.CaptureFixture, datagen_cli) -> 
 def test_manipulation_short_episodes(tmp_path: Path, name: str, ob_dim: int, extra_keys: set[str]) -> None:
     train_path, val_path = gen.generate(name, tmp_path, episodes=1, seed=0, show_progress=False,
                                         max_episode_steps=80)
-    assert gen.PROCEDURES[name].episode_steps == 1001  # the override does not touch the defaults
+    assert PROCEDURES[name].episode_steps == 1001  # the override does not touch the defaults
     for path in (train_path, val_path):
         data = np.load(path)
         assert set(data.files) == {"observations", "actions", "terminals", "qpos", "qvel"} | extra_keys

@@ -43,7 +43,7 @@ def test_the_users_agree():
     """Dataset files, presets, the demo's env check and the sim all read names through the parser."""
     from coghp_core import presets
     from coghp_core.data.dataset import dataset_file_name
-    from coghp_core.data.generate import PROCEDURES
+    from coghp_core.data.procedures import PROCEDURES
 
     assert dataset_file_name("cube-double-play-singletask-task2-v0") == "cube-double-play-v0"
     assert dataset_file_name("antmaze-large-navigate-oraclerep-v0") == "antmaze-large-navigate-v0"

@@ -12,7 +12,7 @@ import gymnasium
 import numpy as np
 import ogbench
 
-from coghp_core.data.generate import PROCEDURES, SUPPORTED
+from coghp_core.data.procedures import PROCEDURES, SUPPORTED
 from coghp_core.env_names import parse_env_name
 from coghp_core.errors import ConfigError, DatasetError
 

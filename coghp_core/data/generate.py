@@ -17,7 +17,6 @@ import secrets
 import time
 import zipfile
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -26,52 +25,10 @@ import numpy as np
 import ogbench  # noqa: F401  (registers the OGBench environments with gymnasium)
 from tqdm import tqdm
 
+from coghp_core.data.procedures import Procedure, procedure
 from coghp_core.env_names import parse_env_name
-from coghp_core.errors import ConfigError, DatasetError
+from coghp_core.errors import ConfigError
 
-
-@dataclass(frozen=True)
-class Procedure:
-    """How OGBench builds one dataset (its `data_gen_scripts` commands)."""
-
-    env_id: str  # gymnasium id of the environment that collects the data
-    kind: str  # 'navigate' / 'stitch' / 'explore' (mazes), 'play' / 'noisy' (manipulation)
-    episodes: int  # train episodes; validation gets a tenth
-    episode_steps: int
-    noise: float = 0.0  # std of the Gaussian action noise of maze datasets
-
-    @property
-    def needs_expert(self) -> bool:
-        return parse_env_name(self.env_id).domain == "antmaze"
-
-
-def _procedures() -> dict[str, Procedure]:
-    table: dict[str, Procedure] = {}
-    for size in ("medium", "large", "giant"):
-        env_id = f"pointmaze-{size}-v0"
-        navigate = (500, 2001) if size == "giant" else (1000, 1001)
-        table[f"pointmaze-{size}-navigate-v0"] = Procedure(env_id, "navigate", *navigate, MAZE_ACTION_NOISE)
-        table[f"pointmaze-{size}-stitch-v0"] = Procedure(env_id, "stitch", 5000, 201, MAZE_ACTION_NOISE)
-        ant_id = f"antmaze-{size}-v0"
-        table[f"antmaze-{size}-navigate-v0"] = Procedure(ant_id, "navigate", *navigate, ANT_ACTION_NOISE)
-        table[f"antmaze-{size}-stitch-v0"] = Procedure(ant_id, "stitch", 5000, 201, ANT_ACTION_NOISE)
-        if size != "giant":  # OGBench has no antmaze-giant-explore
-            table[f"antmaze-{size}-explore-v0"] = Procedure(ant_id, "explore", 10000, 501, ANT_EXPLORE_NOISE)
-    cube_episodes = {"single": 1000, "double": 1000, "triple": 3000, "quadruple": 5000}
-    for count, episodes in cube_episodes.items():
-        for kind in ("play", "noisy"):
-            table[f"cube-{count}-{kind}-v0"] = Procedure(f"cube-{count}-v0", kind, episodes, 1001)
-    for kind in ("play", "noisy"):
-        table[f"scene-{kind}-v0"] = Procedure("scene-v0", kind, 1000, 1001)
-    puzzle_episodes = {"3x3": 1000, "4x4": 1000, "4x5": 3000, "4x6": 5000}
-    for grid, episodes in puzzle_episodes.items():
-        for kind in ("play", "noisy"):
-            table[f"puzzle-{grid}-{kind}-v0"] = Procedure(f"puzzle-{grid}-v0", kind, episodes, 1001)
-    return table
-
-
-MAZE_ACTION_NOISE = 0.5
-ANT_ACTION_NOISE, ANT_EXPLORE_NOISE = 0.2, 1.0
 EXPLORE_DIRECTION_STEPS = 10  # explore datasets draw a new random direction this often
 STITCH_GOAL_DISTANCE = 4  # BFS cells between a stitch episode's start and goal
 PLAN_NOISE, PLAN_NOISE_SMOOTHING = 0.1, 0.5
@@ -79,20 +36,7 @@ MARKOV_MIN_NORM, MARKOV_NOISE = 0.4, 0.1
 # Noisy datasets take a uniformly random action this often; puzzles more often (OGBench's commands).
 P_RANDOM_ACTION = {"cube": 0.1, "scene": 0.1, "puzzle": 0.2}
 
-PROCEDURES = _procedures()
-SUPPORTED = tuple(PROCEDURES)
-
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member timestamps: same seed -> same bytes
-
-
-def procedure(env_name: str) -> Procedure:
-    """OGBench's generation procedure for a dataset name; DatasetError if it is not generatable."""
-    try:
-        return PROCEDURES[env_name]
-    except KeyError:
-        raise DatasetError(
-            f"cannot generate {env_name!r}: supported datasets are {', '.join(SUPPORTED)}"
-        ) from None
 
 
 def generate(
