@@ -31,6 +31,7 @@ def next_commands(out: Path, policy: Path) -> list[str]:
     data = q(str(out / "data"))
     return [f"coghp datagen --env {ENV} --out {data}     # OGBench's full size: 1000 episodes",
             f"coghp train --env {ENV} --dataset-dir {data} --steps 25000 --eval-every 5000 --out runs/medium",
+            "tensorboard --logdir runs     # the curves, live while a run trains",
             "coghp eval runs/medium --episodes 50 --json runs/medium/eval.json",
             "coghp plot runs/medium",
             "coghp export runs/medium --out policies/medium",

@@ -145,4 +145,5 @@ def test_quickstart_draws_subgoal_rollouts_into_plots_and_prints_next_commands(t
     assert spec["seed"] == 5 and spec["threads"] == 1
     text = capsys.readouterr().out
     assert f"coghp datagen --env {ENV}" in text and "coghp train --env" in text and "coghp eval runs/medium" in text
+    assert "tensorboard --logdir runs" in text
     assert f"coghp demo --policy {out / 'policy'}" in text
