@@ -30,7 +30,7 @@ _COGHP_NAV = {
 _COGHP_MANIP = dict(feature_dim=256, num_subgoals=1, subgoal_steps=10, subgoal_weight=0.1, goal_encoding="separate")
 
 # CoGHP ablations (paper appendix), each on top of "paper". Eval-time subgoal noise is not a
-# training preset: see `coghp bench` (eval_subgoal_noise) and `coghp_core.bench.noisy_subgoal_act_fn`.
+# training preset: see `coghp eval --subgoal-noise` and `coghp bench` (eval_subgoal_noise).
 ABLATIONS = {
     "ablation-transformer": dict(backbone="transformer", transformer_layers=2),  # token width = feature_dim
     "ablation-no-causal": dict(causal_mixer="none"),
