@@ -123,22 +123,23 @@ def plot_curves(suite: Suite, out: Path) -> list[Path]:
             if not common:
                 continue
             ys = np.array([[dict(zip(c[0].tolist(), c[1].tolist()))[s] for s in common] for c in curves]) * 100
-            mu, sd = ys.mean(0), ys.std(0)
+            mu = ys.mean(0)
+            sd = ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(mu)  # sample std, as the table's
             (line,) = ax.plot(common, mu, "-o", ms=3, label=f"{m.label} (n={len(curves)})")
             ax.fill_between(common, np.clip(mu - sd, 0, 100), np.clip(mu + sd, 0, 100), color=line.get_color(), alpha=0.2)
             drawn = True
         if not drawn:
             plt.close(fig)
             continue
-        ax.set_xlabel("training step")
-        ax.set_ylabel("success (%)")
+        ax.set_xlabel("gradient step")
+        ax.set_ylabel("success rate (%), mean ± std over seeds")
         ax.set_ylim(-3, 103)
-        ax.set_title(f"{env} ({suite.curve_episodes} episodes/task per point)", fontsize=9)
-        ax.legend(fontsize=8)
+        ax.set_title(f"{suite.name}: success during training on {env}\n"
+                     f"({suite.curve_episodes} episodes per task x 5 tasks per point)", fontsize=9)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)  # off the curves
         ax.grid(alpha=0.3)
-        fig.tight_layout()
         path = out / f"curves_{slug(env)}.png"
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
     return paths
