@@ -194,13 +194,16 @@ def test_a_metrics_row_is_on_disk_before_its_checkpoint(tiny_pointmaze, tmp_path
     class Killed(BaseException):
         pass
 
-    def killed(path, payload):
-        raise Killed  # the process dies while writing the checkpoint
+    on_disk = []
+
+    def killed(path, payload):  # the process dies while writing the checkpoint
+        on_disk.extend(steps_in(tmp_path / "run" / "metrics.csv"))  # before any cleanup could write more
+        raise Killed
 
     monkeypatch.setattr(train_mod, "save_checkpoint", killed)
     with pytest.raises(Killed):
         train(spec(tiny_pointmaze, tmp_path / "run", 4), show_progress=False)
-    assert steps_in(tmp_path / "run" / "metrics.csv") == [1, 2]  # step 2's row precedes step 2's checkpoint
+    assert on_disk == [1, 2]  # step 2's row precedes step 2's checkpoint
 
 
 # ---- 8. OS errors and bad arguments: one line each -------------------------------------------------

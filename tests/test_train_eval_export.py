@@ -207,22 +207,23 @@ def test_metrics_reach_disk_at_every_log_step_not_only_at_checkpoints(tiny_point
     class Killed(BaseException):
         pass
 
-    real_sample, calls = GoalSampler.sample, []
+    run, calls, on_disk = tmp_path / "r", [], []
+    real_sample = GoalSampler.sample
 
     def dies_at_the_fourth_batch(self, n, rng):
         calls.append(1)
-        if len(calls) == 4:
+        if len(calls) == 4:  # what another process (tail -f, TensorBoard) sees now, before any cleanup
+            on_disk.extend(r["step"] for r in csv.DictReader((run / "metrics.csv").open()))
             raise Killed
         return real_sample(self, n, rng)
 
     monkeypatch.setattr(GoalSampler, "sample", dies_at_the_fourth_batch)
-    run = tmp_path / "r"
     with pytest.raises(Killed):
         train(TrainSpec(env_name=ENV, steps=10, dataset_dir=str(tiny_pointmaze), out=str(run), overrides=SMALL,
                         log_every=1, ckpt_every=100, threads=1, precision="fp32", tensorboard=False),
               show_progress=False)
     assert not (run / "checkpoint.pt").exists()
-    assert [r["step"] for r in csv.DictReader((run / "metrics.csv").open())] == ["1", "2", "3"]
+    assert on_disk == ["1", "2", "3"]
 
 
 def test_tensorboard_events_mirror_metrics_csv_and_can_be_turned_off(tiny_pointmaze, tmp_path):
