@@ -109,14 +109,14 @@ def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path) -> 
     prov = meta.provenance
     lines = [f"# {meta.agent} policy for {meta.env_name}", "",
              f"- env: {meta.env_name} (observation {meta.obs_dim}, action {meta.action_dim})",
-             f"- agent: {meta.agent}" + (f", H = {meta.num_subgoals} subgoals, k = {meta.subgoal_steps}"
+             f"- agent: {meta.agent}" + (f" (H = {meta.num_subgoals}, k = {meta.subgoal_steps})"
                                          if meta.num_subgoals else ""),
              f"- preset: {prov.get('preset', 'unknown')}",
              f"- update scheme: {meta.config.get('update_scheme', 'n/a (this agent has one update)')}",
              f"- training steps: {meta.training_step}",
              f"- training commit: {meta.training_commit}", ""]
     if success:
-        episodes = f", {success['episodes']} episodes per task" if success["episodes"] else ""
+        episodes = f", {success['episodes']} episode(s) per task" if success["episodes"] else ""
         lines += [f"Measured success at step {meta.training_step} ({success['source']}{episodes}):", "",
                   "| task | success |", "|---|---|"]
         lines += [f"| {t} | {100 * v:.1f} % |" for t, v in sorted(success["tasks"].items())]

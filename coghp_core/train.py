@@ -251,12 +251,14 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
         run = Path(resume)
         _read_run_config(run)  # a missing or damaged run is reported before the lock file is made
         with RunLock(run):
-            own: TrainSpec = _read_run_config(run)["spec"]
+            saved = _read_run_config(run)
+            own: TrainSpec = saved["spec"]
             spec = dataclasses.replace(own, steps=spec.steps or own.steps,
                                        threads=own.threads if spec.threads is None else spec.threads,
                                        tensorboard=own.tensorboard and spec.tensorboard).validate()
             payload = load_checkpoint(run / CHECKPOINT_NAME)
             agent = build_agent(payload, spec.device)
+            write_json(run / "config.json", dict(saved, spec=dataclasses.asdict(spec)))  # --steps etc. given now
             np_rng = np.random.default_rng()
             np_rng.bit_generator.state = payload["np_rng"]
             torch.set_rng_state(payload["torch_rng"])

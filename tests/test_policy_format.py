@@ -186,7 +186,7 @@ def test_policy_card_names_what_made_the_policy_and_how_well_it_did(run_and_poli
     tasks = {str(t): {"success": s} for t, s in zip(range(1, 6), (1.0, 0.5, 0.0, 0.25, 0.75))}
     (run / "eval.json").write_text(json.dumps({"step": 2, "tasks": tasks, "overall": 0.5, "episodes_per_task": 4}))
     card = (export(run, tmp_path / "p") / "README.md").read_text()
-    assert "4 episodes per task" in card and "| 2 | 50.0 % |" in card and "| all | 50.0 % |" in card
+    assert "4 episode(s) per task" in card and "| 2 | 50.0 % |" in card and "| all | 50.0 % |" in card
     stale = json.loads((run / "eval.json").read_text())
     (run / "eval.json").write_text(json.dumps(dict(stale, step=1)))  # another step's result is not this policy's
     assert "Not evaluated" in (export(run, tmp_path / "p") / "README.md").read_text()
