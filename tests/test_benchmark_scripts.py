@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import numpy as np
 import torch
 
 DEVICE_CHECK = Path(__file__).resolve().parents[1] / "benchmarks" / "device_check.py"
@@ -54,3 +55,37 @@ def test_device_train_stops_on_time_with_a_resumable_run_and_reports_its_rate(ti
     assert proc.returncode == 0, proc.stderr[-2000:]
     second = json.loads((out / "device_train.json").read_text())
     assert (second["start_step"], second["steps"]) == (first["steps"], first["steps"] + 2)
+
+
+def test_branch_pairs_take_k_steps_ahead_clipped_at_the_trajectory_end():
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import branch_pairs
+
+    obs = np.stack([np.arange(10.0), np.zeros(10)], 1)  # two trajectories: 0..4 and 5..9, x = index
+    terminals = np.zeros(10)
+    terminals[[4, 9]] = 1
+    s, t = branch_pairs({"observations": obs, "terminals": terminals}, np.array([3.0, 0.0]), 1.5, k=2)
+    assert s[:, 0].tolist() == [2.0, 3.0, 4.0]
+    assert t[:, 0].tolist() == [4.0, 4.0, 4.0]  # 3 + 2 and 4 + 2 clip at the end of their trajectory (4)
+
+
+def test_branch_diagnostic_splits_the_pairs_and_follows_the_bfs_path(tiny_pointmaze, tmp_path):
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import diagnose
+
+    from coghp_core.train import TrainSpec, train
+
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", steps=3, dataset_dir=str(tiny_pointmaze),
+                          out=str(tmp_path / "run"), overrides={"hidden_dims": [32, 32], "decoder_hidden_dims": [16],
+                                                                 "batch_size": 16}, threads=1), show_progress=False)
+    point = np.array([19.4, 18.0])
+    d = diagnose(str(run), str(tiny_pointmaze), task=4, point=point, radius=3.0, episodes=0)
+    obs = np.load(tiny_pointmaze / "pointmaze-medium-navigate-v0.npz")["observations"]
+    near = int((np.linalg.norm(obs - point, axis=1) < 3.0).sum())
+    modes = d["H1_modes"]
+    assert modes["toward"]["pairs"] + modes["away"]["pairs"] == near > 0
+    assert modes["toward"]["weight_share"] + modes["away"]["weight_share"] == pytest.approx(1.0)
+    path = [p for p, _ in d["H1_value_along_path"]]
+    assert path[0] == [16.0, 20.0] and path[-1] == [0.0, 20.0]  # task 4: start cell to goal cell
+    assert max(abs(a - c) + abs(b - e) for (a, b), (c, e) in zip(path, path[1:])) == 4.0  # one cell per hop
+    assert d["H2_cos_task_goal_vs"]["(6, 1)"] == pytest.approx(1.0, abs=1e-5)  # (6, 1) is task 4's goal cell

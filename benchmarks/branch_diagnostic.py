@@ -1,0 +1,208 @@
+"""Why a CoGHP chain stalls at a branch: the evidence, for one run checkpoint on a point maze.
+
+At a state where the relabelled data go two ways (by default the stall point of
+pointmaze-medium's task 4, in open corridor just outside the dead-end start), prints:
+
+H1  the value's ranking: for the dataset pairs (s, s_k) near the point, k = the run's subgoal
+    steps, split by whether s_k lies toward the goal along the maze's BFS path or away from it:
+    count, mean A^h = V(s_k, g) - V(s, g), mean clipped AWR weight exp(beta A^h) and the share of
+    the total weight each mode gets, for the task's goal g; then V(., g) along the BFS path from
+    the task's start to its goal.
+H2  what the subgoal head sees of the goal: cosine similarity of e_g = phi([s; g]) for the task's
+    goal with e_g for goals in the dead end and goals past the wall, and which mode the generated
+    z_1 points to for each of a fixed set of goals.
+H3  phi's geometry: distance between the two modes' mean target latents against their spread, and
+    z_1 written as a * (toward mode) + b * (away mode) by least squares (a ~ b: a blend).
+With --episodes N, success from the task's start to each goal of the fixed set (N episodes each).
+
+    .venv/bin/python benchmarks/branch_diagnostic.py runs/medium --dataset-dir data --episodes 8
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from coghp_core.checkpoint import build_agent, load_checkpoint
+from coghp_core.data.dataset import load as load_dataset
+from coghp_core.envs import make_env, reset_env
+
+# pointmaze-medium: the task-4 start's dead end, goals in the west column (all fail there at 25 k)
+# and controls elsewhere, as maze cells (i, j).
+DEAD_END = [(6, 5), (6, 6)]
+WEST_COLUMN = [(1, 1), (2, 1), (4, 1), (5, 1), (6, 1)]
+CONTROLS = [(1, 6), (4, 4), (6, 3)]
+
+
+def bfs_path(maze, start_xy: np.ndarray, goal_xy: np.ndarray, max_points: int = 40) -> list[np.ndarray]:
+    """Waypoints from start to goal, following the environment's own BFS oracle."""
+    path, xy = [np.asarray(start_xy, float)], np.asarray(start_xy, float)
+    for _ in range(max_points):
+        nxt = np.asarray(maze.get_oracle_subgoal(xy, goal_xy)[0], float)  # (subgoal, BFS map)
+        if np.allclose(nxt, xy):
+            break
+        path.append(nxt)
+        xy = nxt
+    return path
+
+
+def value(agent, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        v = agent.value(torch.as_tensor(states, dtype=torch.float32), torch.as_tensor(goals, dtype=torch.float32))
+    return v.mean(0).numpy()
+
+
+def phi(agent, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return agent.value.phi(torch.as_tensor(states, dtype=torch.float32),
+                               torch.as_tensor(goals, dtype=torch.float32)).numpy()
+
+
+def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(s, s[min(t + k, trajectory end)]) for every dataset state within `radius` of `point`."""
+    obs = data["observations"]
+    ends = np.nonzero(data["terminals"])[0]
+    near = np.nonzero(np.linalg.norm(obs[:, :2] - point, axis=1) < radius)[0]
+    end_of = ends[np.searchsorted(ends, near)]
+    return obs[near], obs[np.minimum(near + k, end_of)]
+
+
+def cos(a: np.ndarray, b: np.ndarray) -> float:
+    return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9))
+
+
+def success_from(env, act, start_ij, goal_ij, episodes: int, seed: int) -> float:
+    wins = 0
+    for e in range(episodes):
+        ob, info = reset_env(env, seed + e, dict(task_info=dict(task_name="diagnostic", init_ij=start_ij,
+                                                                 goal_ij=goal_ij)))
+        goal, done = info["goal"], False
+        while not done:
+            a = act(ob, goal)
+            ob, _, terminated, truncated, info = env.step(a)
+            done = terminated or truncated
+        wins += bool(info["success"])
+    return wins / episodes
+
+
+def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: float, episodes: int,
+             seed: int = 0) -> dict:
+    payload = load_checkpoint(run)
+    agent = build_agent(payload, with_optimizers=False)
+    cfg, env_name = agent.cfg, payload["env_name"]
+    env = make_env(env_name)
+    maze = env.unwrapped
+    _, data, _ = load_dataset(env_name, dataset_dir)
+    info_task = maze.task_infos[task - 1]
+    start_xy = np.asarray(maze.ij_to_xy(info_task["init_ij"]), float)
+    goal_xy = np.asarray(maze.ij_to_xy(info_task["goal_ij"]), float)
+    out: dict = {"run": str(run), "env": env_name, "step": int(payload["step"]), "task": task,
+                 "point": point.tolist(), "radius": radius}
+
+    # H1: the two modes of the relabelled targets at the point, and their advantages for the goal.
+    s, t = branch_pairs(data, point, radius, cfg.subgoal_steps)
+    toward_dir = np.asarray(maze.get_oracle_subgoal(point, goal_xy)[0], float) - point
+    toward = (t[:, :2] - s[:, :2]) @ toward_dir > 0
+    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
+    adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
+    w = np.minimum(np.exp(cfg.subgoal_alpha * adv), cfg.adv_clip)
+    modes = {}
+    for name, mask in (("toward", toward), ("away", ~toward)):
+        n = int(mask.sum())
+        modes[name] = {"pairs": n, "mean_adv": float(adv[mask].mean()) if n else None,
+                       "mean_weight": float(w[mask].mean()) if n else None,
+                       "clipped": float((w[mask] >= cfg.adv_clip).mean()) if n else None,
+                       "weight_share": float(w[mask].sum() / max(w.sum(), 1e-9))}
+    out["H1_modes"] = modes
+    path = bfs_path(maze, start_xy, goal_xy)
+    out["H1_value_along_path"] = [(p.round(2).tolist(), float(v)) for p, v in
+                                  zip(path, value(agent, np.asarray(path), np.tile(goal_xy, (len(path), 1))))]
+
+    # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
+    here = point[None].astype(np.float32)
+    def e_g(cell):  # noqa: E306
+        return phi(agent, here, np.asarray([maze.ij_to_xy(cell)], np.float32))[0]
+    e_task = phi(agent, here, goal_xy[None].astype(np.float32))[0]
+    out["H2_cos_task_goal_vs"] = {f"{c}": cos(e_task, e_g(c)) for c in DEAD_END + WEST_COLUMN + CONTROLS}
+    lat_t = phi(agent, s, t) if len(s) else np.zeros((0, cfg.feature_dim))
+    m_toward = lat_t[toward].mean(0) if toward.any() else None
+    m_away = lat_t[~toward].mean(0) if (~toward).any() else None
+
+    def z1(goal_xy_: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            res = agent.act(torch.as_tensor(here), torch.as_tensor(goal_xy_[None], dtype=torch.float32))
+        return res["latents"][0, -1].numpy()
+
+    def blend(z: np.ndarray) -> list[float] | None:
+        if m_toward is None or m_away is None:
+            return None
+        coef, *_ = np.linalg.lstsq(np.stack([m_toward, m_away], 1), z, rcond=None)
+        return [round(float(c), 3) for c in coef]
+
+    out["H2_z1_blend_per_goal"] = {f"{c}": blend(z1(np.asarray(maze.ij_to_xy(c), float)))
+                                   for c in WEST_COLUMN + CONTROLS}
+    # H3: phi's geometry at the point.
+    if m_toward is not None and m_away is not None:
+        spread = float(np.mean([lat_t[toward].std(0).mean(), lat_t[~toward].std(0).mean()]))
+        out["H3_mode_distance"] = float(np.linalg.norm(m_toward - m_away))
+        out["H3_within_mode_std"] = spread
+    out["H3_task_z1_blend"] = blend(z1(goal_xy))
+    with torch.no_grad():
+        out["action_norm_at_point"] = float(agent.act(torch.as_tensor(here), torch.as_tensor(
+            goal_xy[None], dtype=torch.float32))["actions"].norm())
+
+    if episodes:
+        def act(ob, goal):
+            with torch.no_grad():
+                return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
+                                 torch.as_tensor(goal[None], dtype=torch.float32))["actions"][0].numpy()
+        out["success_from_task_start"] = {f"{c}": success_from(env, act, info_task["init_ij"], c, episodes, seed)
+                                          for c in WEST_COLUMN + CONTROLS}
+    env.close()
+    return out
+
+
+def report(d: dict) -> str:
+    lines = [f"{d['run']} ({d['env']}, step {d['step']}), task {d['task']}, pairs within {d['radius']} of {d['point']}"]
+    lines.append("H1  mode     pairs  mean A^h  mean weight  clipped  weight share")
+    for name, m in d["H1_modes"].items():
+        if m["pairs"]:
+            lines.append(f"    {name:7s} {m['pairs']:6d}  {m['mean_adv']:8.3f}  {m['mean_weight']:11.2f}  "
+                         f"{m['clipped'] * 100:6.1f} %  {m['weight_share'] * 100:6.1f} %")
+        else:
+            lines.append(f"    {name:7s}      0")
+    lines.append("    V(., g) along the BFS path: " + ", ".join(f"{p} {v:.1f}" for p, v in d["H1_value_along_path"]))
+    lines.append("H2  cos(e_g task goal, e_g cell): " + ", ".join(f"{c} {v:.2f}" for c, v in d["H2_cos_task_goal_vs"].items()))
+    lines.append("    z_1 = a toward + b away, per goal: " + ", ".join(f"{c} {v}" for c, v in d["H2_z1_blend_per_goal"].items()))
+    if "H3_mode_distance" in d:
+        lines.append(f"H3  mode distance {d['H3_mode_distance']:.2f}, within-mode std {d['H3_within_mode_std']:.2f}; "
+                     f"task z_1 blend {d['H3_task_z1_blend']}; action norm at the point {d['action_norm_at_point']:.3f}")
+    if "success_from_task_start" in d:
+        lines.append("    success from the task's start: " + ", ".join(
+            f"{c} {v * 100:.0f} %" for c, v in d["success_from_task_start"].items()))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP run on a point maze)")
+    p.add_argument("--dataset-dir", default="data", help="where the run's dataset is")
+    p.add_argument("--task", type=int, default=4, help="evaluation task whose start and goal are examined")
+    p.add_argument("--point", type=float, nargs=2, default=(19.4, 18.0), help="the branch point x y")
+    p.add_argument("--radius", type=float, default=1.0, help="dataset states within this distance are the pairs")
+    p.add_argument("--episodes", type=int, default=0, help="episodes per goal from the task's start (0: none)")
+    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+    args = p.parse_args(argv)
+    d = diagnose(args.run, args.dataset_dir, args.task, np.asarray(args.point, float), args.radius, args.episodes)
+    print(report(d))
+    if args.json:
+        Path(args.json).write_text(json.dumps(d, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
