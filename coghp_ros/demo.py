@@ -34,7 +34,7 @@ from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
 PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
 STOP_TIMEOUT_S = 15.0
-CAMERA_EVERY = 10  # steps between camera frames in the recording (~0.2-0.3 s each to render on a CPU)
+CAMERA_EVERY = 10  # steps between camera frames in the recording (0.3-0.6 s each to render on a 2-core CPU)
 
 
 def policy_roots() -> list[Path]:

@@ -36,7 +36,7 @@ from coghp_ros.world import (CUBE_HALF_SIZE, ant_yaw, chain_points, cube_positio
                              gripper_positions, is_ant, is_manipulation)
 
 ACTION_WINDOW = 200  # steps of action history the plot shows around the time cursor
-ANT_ARROW_LENGTH = 1.5  # metres: a third of a maze cell
+ANT_ARROW_LENGTH = 3.0  # metres: three quarters of a maze cell, readable at a whole-maze zoom
 CAMERA_JPEG_QUALITY = 85
 
 
@@ -110,7 +110,7 @@ class RunRecorder:
             yaw = float(ant_yaw(state)[0])
             heading = ANT_ARROW_LENGTH * np.array([np.cos(yaw), np.sin(yaw), 0.0])
             self.rec.log("world/agent", rr.Arrows3D(origins=[agent], vectors=[heading], colors=AGENT_COLOR,
-                                                    radii=0.12))
+                                                    radii=0.25))
         else:
             self.rec.log("world/agent", rr.Points3D([agent], colors=AGENT_COLOR, radii=0.2 * self._scale()))
         a = np.asarray(action, dtype=np.float64)

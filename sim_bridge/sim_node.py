@@ -81,7 +81,7 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
         ParameterType.PARAMETER_STRING)),
     "camera_every": (0, descriptor(
         "with rrd_path: record MuJoCo's offscreen camera image every this many steps (and at each episode "
-        "start); 0 = off. Each frame costs ~0.2-0.3 s of software rendering at 240 x 240",
+        "start); 0 = off. A 240 x 240 frame costs 0.3-0.6 s of software rendering on a 2-core CPU",
         ParameterType.PARAMETER_INTEGER, int_range=(0, 1_000_000))),
     "camera_width": (240, descriptor("camera image width in pixels", ParameterType.PARAMETER_INTEGER,
                                      int_range=(1, 2048))),

@@ -234,6 +234,7 @@ def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs, tmp
     from rerun.chunk import RrdReader
 
     applied = [a for chunk in RrdReader(rrd).stream() if chunk.entity_path == "/action"
+               and "Scalars:scalars" in chunk.to_record_batch().schema.names  # not the static series names
                for a in chunk.to_record_batch().column("Scalars:scalars").to_pylist()]
     # The last step or two before SIGINT may not reach the recording; the stale phase is long enough anyway.
     assert len(applied) >= sent_at + 20
