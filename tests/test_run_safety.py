@@ -91,6 +91,31 @@ def test_divergence_after_a_good_checkpoint_keeps_that_checkpoint(tiny_pointmaze
     assert steps_in(run / "metrics.csv") == [1, 2, 3, 4, 5, 6]  # no NaN row
 
 
+def test_the_guard_names_the_first_bad_step_on_both_paths():
+    """CPU: each update is checked at once, naming the loss. GPU: the first bad step stays on the device
+    until `check()` (no sync per update); exercised here with CPU tensors."""
+    from coghp_core.train import FiniteGuard
+
+    losses = {1: 1.0, 2: 2.0, 3: float("nan"), 4: 1.0, 5: float("inf")}
+    eager = FiniteGuard(torch.device("cpu"))
+    deferred = FiniteGuard(torch.device("cpu"))
+    deferred.eager, deferred.first_bad = False, torch.full((), -1, dtype=torch.long)
+    for step, value in losses.items():
+        for guard in (eager, deferred):
+            if not guard.bad_step:
+                guard.observe(step, {"value/loss": torch.tensor(0.5), "action/loss": torch.tensor(value)})
+    assert eager.check() == (3, "action/loss")
+    assert deferred.bad_step == 0 and deferred.check() == (3, "a loss")
+    floats = FiniteGuard(torch.device("cpu"))  # the baselines return Python floats
+    floats.observe(7, {"total/loss": float("nan")})
+    assert floats.check() == (7, "total/loss")
+
+
+def test_resume_and_overwrite_together_are_refused(tmp_path, capsys):
+    code, err = run_cli(capsys, "train", "--resume", str(tmp_path), "--overwrite")
+    assert code == 2 and "give one of them" in one_line(err)
+
+
 def test_checkpoints_and_policies_with_nan_weights_are_refused(tiny_pointmaze, tmp_path, capsys):
     run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
     payload = load_checkpoint(run)
