@@ -148,7 +148,8 @@ def curves_figure(run: Path):
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     if info:
-        what = f"{info.get('agent', '?')} on {info.get('env_name', '?')}, preset {info.get('preset', '?')}, seed {info.get('seed', '?')}"
+        what = (f"{info.get('agent', '?')} on {info.get('env_name', '?')}, preset {info.get('preset', '?')}, "
+                f"seed {info.get('seed', '?')}")
     else:
         what = run.name
     last = int(m["step"][-1]) if "step" in m and len(m["step"]) else 0

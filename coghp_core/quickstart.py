@@ -58,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         generate(ENV, data, episodes=args.episodes, seed=args.seed)
     spec = TrainSpec(env_name=ENV, steps=args.steps, seed=args.seed, dataset_dir=str(data), out=str(out / "run"),
                      log_every=25, ckpt_every=100, threads=args.threads)
-    print(f"[2/4] training CoGHP (paper preset, {resolve_precision(spec.precision, spec.device)}) for {args.steps} updates")
+    precision = resolve_precision(spec.precision, spec.device)
+    print(f"[2/4] training CoGHP (paper preset, {precision}) for {args.steps} updates")
     run_dir = train(spec, overwrite=True)  # a quickstart again starts its demo run over
     print(f"[3/4] evaluating ({args.eval_episodes} episodes x 5 tasks, temperature 0)")
     agent = build_agent(load_checkpoint(run_dir), with_optimizers=False)

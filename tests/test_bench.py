@@ -108,7 +108,8 @@ agent = "gcivl"
 """)
     suite = bench.load_suite(tmp_path / "s.toml")
     out = tmp_path / "out"
-    scores = {("CoGHP", 0): 0.5, ("CoGHP", 1): 0.6, ("CoGHP", 2): 0.7, ("GCIVL", 0): 0.2, ("GCIVL", 1): 0.2, ("GCIVL", 2): 0.2}
+    scores = {("CoGHP", 0): 0.5, ("CoGHP", 1): 0.6, ("CoGHP", 2): 0.7,
+              ("GCIVL", 0): 0.2, ("GCIVL", 1): 0.2, ("GCIVL", 2): 0.2}
     for c in [c for c in bench.cells(suite) if c.env == ENV]:
         overall = scores[(c.method.label, c.seed)]
         path = c.result_path(out)
@@ -192,7 +193,8 @@ def test_subgoal_noise_act_fn_matches_act_at_zero_and_perturbs_the_chain():
     for name, kw in [("coghp", coghp_kw),
                      ("coghp", dict(coghp_kw, precision="bf16")),  # acts in fp32 whatever it trained in
                      ("coghp-separate", coghp_kw),
-                     ("hiql", dict(actor_hidden_dims=(16,), value_hidden_dims=(16,), rep_dim=4, decoder_hidden_dims=(8,)))]:
+                     ("hiql", dict(actor_hidden_dims=(16,), value_hidden_dims=(16,), rep_dim=4,
+                                   decoder_hidden_dims=(8,)))]:
         agent_cls, cfg_cls = get_agent(name)
         agent = agent_cls(2, 2, cfg_cls(**kw), seed=0)
         obs, goals = np.random.default_rng(0).normal(size=(2, 4, 2)).astype(np.float32)

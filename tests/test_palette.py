@@ -41,8 +41,8 @@ def test_subgoal_colours_run_near_blue_to_far_red():
 def test_no_other_module_defines_a_palette():
     """RGB triples for drawing live in coghp_core/palette.py only (the three palettes that disagreed)."""
     triple = re.compile(r"(COLOR|_NEAR|_MID|_FAR)\w*\s*=\s*[\[(]\s*\d")
-    offenders = [str(p.relative_to(REPO)) for d in ("coghp_core", "coghp_ros", "sim_bridge") for p in (REPO / d).rglob("*.py")
-                 if p.name != "palette.py" and triple.search(p.read_text())]
+    offenders = [str(p.relative_to(REPO)) for d in ("coghp_core", "coghp_ros", "sim_bridge")
+                 for p in (REPO / d).rglob("*.py") if p.name != "palette.py" and triple.search(p.read_text())]
     assert offenders == []
     for consumer in ("coghp_ros/markers.py", "coghp_ros/rerun_log.py", "coghp_core/plots.py"):
         assert "coghp_core.palette import" in (REPO / consumer).read_text(), consumer

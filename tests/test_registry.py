@@ -55,7 +55,8 @@ def test_no_module_dispatches_on_agent_names():
     presets.py is exempt: OGBench's per-agent published hyperparameters are a table keyed by agent."""
     names = "|".join(re.escape(n) for n in AGENTS)
     subject = r"\b(agent\w*|\w+\.agent|\w+\.name|agent_name)"
-    dispatch = re.compile(rf"""{subject}\s*(==|!=)\s*["']({names})["']|{subject}\s+(not\s+)?in\s*\(\s*["']({names})["']""")
+    quoted = rf"""["']({names})["']"""
+    dispatch = re.compile(rf"{subject}\s*(==|!=)\s*{quoted}|{subject}\s+(not\s+)?in\s*\(\s*{quoted}")
     offenders = [f"{p.relative_to(REPO)}:{i}" for d in ("coghp_core", "coghp_ros", "sim_bridge")
                  for p in (REPO / d).rglob("*.py") if p.name != "presets.py"
                  for i, line in enumerate(p.read_text().splitlines(), 1) if dispatch.search(line)]

@@ -28,12 +28,14 @@ def cell_commands(cell: Cell, out: Path) -> list[list[str]]:
     cmds = []
     if cell.trains:
         marker = run / "train_key.txt"
-        resumable = (run / "checkpoint.pt").exists() and marker.exists() and marker.read_text().strip() == train_key(cell)
+        resumable = ((run / "checkpoint.pt").exists() and marker.exists()
+                     and marker.read_text().strip() == train_key(cell))
         if resumable:
             cmds.append(coghp_cmd("train", "--resume", str(run), "--steps", str(s.steps), "--threads", str(s.threads)))
         else:
             m = cell.method
-            cmd = coghp_cmd("train", "--env", cell.env, "--agent", m.agent, "--preset", m.preset, "--steps", str(s.steps),
+            cmd = coghp_cmd("train", "--env", cell.env, "--agent", m.agent, "--preset", m.preset,
+                            "--steps", str(s.steps),
                             "--seed", str(cell.seed), "--dataset-dir", s.dataset_dir, "--out", str(run),
                             "--threads", str(s.threads), "--log-every", str(s.log_every),
                             "--ckpt-every", str(s.ckpt_every))
@@ -125,7 +127,8 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
                 echo(f"FAILED {c.env} {c.method.label} seed {c.seed}: {res}")
             else:
                 done.append(c)
-                echo(f"done {c.env} {c.method.label} seed {c.seed}: {100 * res['overall']:.1f} % ({res['wall_time_s']} s)")
+                echo(f"done {c.env} {c.method.label} seed {c.seed}: {100 * res['overall']:.1f} % "
+                     f"({res['wall_time_s']} s)")
 
         if ray_address:
             for c, res in zip(batch, _run_ray(batch, out, ray_address)):

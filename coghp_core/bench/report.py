@@ -47,7 +47,8 @@ def format_tables(suite: Suite, out: Path, command: str | None = None) -> tuple[
     lines = [f"# {suite.name}", ""]
     if suite.note:
         lines += [suite.note.strip(), ""]
-    lines += [f"Success rate (%), mean ± std over seeds (sample std; n = seeds finished). {suite.steps} training steps, "
+    lines += [f"Success rate (%), mean ± std over seeds (sample std; n = seeds finished). "
+              f"{suite.steps} training steps, "
               f"{suite.eval_episodes} evaluation episodes per task × 5 tasks, seeds {suite.seeds}.", ""]
     if command:
         lines += ["Command:", "", f"    {command}", ""]
@@ -75,7 +76,8 @@ def format_tables(suite: Suite, out: Path, command: str | None = None) -> tuple[
         lines += ["", "For reference, the paper's numbers (8 seeds, 1 M steps, 50 episodes per task):", "",
                   "| Dataset | " + " | ".join(agent_of) + " |", "| --- |" + " --- |" * len(agent_of)]
         for env in paper_rows:
-            lines.append("| " + env + " | " + " | ".join(str(PAPER_RESULTS[env].get(a, "–")) for a in agent_of.values()) + " |")
+            paper = [str(PAPER_RESULTS[env].get(a, "–")) for a in agent_of.values()]
+            lines.append("| " + env + " | " + " | ".join(paper) + " |")
     cell_buf = io.StringIO()
     cell_csv = csv.writer(cell_buf)
     cell_csv.writerow(["env", "method", "seed", "step", "overall", "task1", "task2", "task3", "task4", "task5",
@@ -126,7 +128,8 @@ def plot_curves(suite: Suite, out: Path) -> list[Path]:
             mu = ys.mean(0)
             sd = ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(mu)  # sample std, as the table's
             (line,) = ax.plot(common, mu, "-o", ms=3, label=f"{m.label} (n={len(curves)})")
-            ax.fill_between(common, np.clip(mu - sd, 0, 100), np.clip(mu + sd, 0, 100), color=line.get_color(), alpha=0.2)
+            ax.fill_between(common, np.clip(mu - sd, 0, 100), np.clip(mu + sd, 0, 100), color=line.get_color(),
+                            alpha=0.2)
             drawn = True
         if not drawn:
             plt.close(fig)
