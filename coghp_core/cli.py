@@ -31,7 +31,8 @@ SUBCOMMANDS = {
     "export": ("coghp_core.export", "export a trained run as a self-contained policy for the ROS node"),
     "bench": ("coghp_core.bench", "run a benchmark suite (env x agent x preset x seed) and write the paper's tables"),
     "demo": ("coghp_ros.demo", "run sim_node and policy_node as a closed ROS 2 loop and record it for Rerun"),
-    "quickstart": ("coghp_core.quickstart", "generate a small dataset, train briefly, evaluate and export"),
+    "quickstart": ("coghp_core.quickstart", "the method in minutes: small dataset, brief training, evaluation, "
+                   "rollouts with their subgoal chains, export"),
 }
 
 
