@@ -21,6 +21,7 @@ class Level(IntEnum):
 
 WAITING_FOR_GOAL = "waiting for goal"
 WAITING_FOR_OBSERVATION = "waiting for observation"
+NO_ACTION_YET = "no action published yet"
 
 
 class InferenceStats:
@@ -56,6 +57,9 @@ class Snapshot:
     rejected_since_report: int
     latest_input_invalid: bool  # the newest observation or goal was refused
     last_rejection: str | None  # one line naming the problem and the expected length
+    latest_action_invalid: bool = False  # the newest action the policy produced was refused
+    last_action_failure: str | None = None
+    actions_published: int = 0
 
 
 @dataclass(frozen=True)
@@ -69,10 +73,13 @@ def assess(s: Snapshot) -> tuple[Level, str]:
     """The single most important condition, errors first, then why no action is being produced.
 
     ERROR covers the whole report period, not just the last message: rejections interleaved with
-    good input would otherwise be invisible at 1 Hz.
+    good input would otherwise be invisible at 1 Hz. A refused action keeps it ERROR until the policy
+    produces a good one, and a node that has not published an action yet is never OK.
     """
     if s.rejected_since_report:
         return Level.ERROR, f"{s.last_rejection} ({s.rejected_since_report} message(s) rejected since last report)"
+    if s.latest_action_invalid:
+        return Level.ERROR, f"{s.last_action_failure} (newest action rejected; none published since)"
     if s.latest_input_invalid:
         return Level.ERROR, f"{s.last_rejection} (newest input rejected; waiting for a valid one)"
     if not s.active:
@@ -85,4 +92,6 @@ def assess(s: Snapshot) -> tuple[Level, str]:
         return Level.WARN, WAITING_FOR_OBSERVATION
     if s.stale_after is not None and s.observation_age > s.stale_after:
         return Level.WARN, f"observation stale: {s.observation_age:.2f} s old, timeout {s.stale_after:g} s"
+    if not s.actions_published:
+        return Level.WARN, NO_ACTION_YET
     return Level.OK, "acting"

@@ -6,7 +6,7 @@ reads the same in RViz as in the Rerun recordings and plots.
 from __future__ import annotations
 
 import numpy as np
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
@@ -23,6 +23,9 @@ LINE_WIDTH = 0.08
 # The arm's workspace is 0.35 x 0.7 m and its cubes 4 cm: markers the size of a cube.
 MANIPULATION_SPHERE_DIAMETER = 0.04
 MANIPULATION_LINE_WIDTH = 0.005
+# Markers vanish this long after their last publication, so RViz never shows the chain of a node that
+# stopped acting (or died) as if it were current. The node republishes them at 10 Hz while acting.
+LIFETIME = Duration(sec=1, nanosec=0)
 
 def position(state: np.ndarray, xy_indices: tuple[int, int] | None, env_name: str = "") -> Point:
     """Where a state sits in the world: its x, y (z = 0) for navigation, the cube's position for
@@ -63,6 +66,7 @@ def subgoal_markers(observation: np.ndarray, subgoals: np.ndarray, goal: np.ndar
         m.pose.orientation.w = 1.0
         m.scale.x = m.scale.y = m.scale.z = diameter
         m.color = subgoal_color(rank, count)
+        m.lifetime = LIFETIME
         markers.append(m)
         if is_manipulation(env_name):  # a smaller sphere where this subgoal puts the gripper
             grip = Marker(ns=GRIPPER_NS, id=rank, type=Marker.SPHERE, action=Marker.ADD, color=m.color,
@@ -79,12 +83,13 @@ def subgoal_markers(observation: np.ndarray, subgoals: np.ndarray, goal: np.ndar
     r, g, b = rgb01(CHAIN_COLOR)
     line.color = ColorRGBA(r=r, g=g, b=b, a=0.8)
     line.points = [position(s, xy_indices, env_name) for s in (observation, *near_to_far, goal)]
+    line.lifetime = LIFETIME
     markers.append(line)
     return MarkerArray(markers=markers)
 
 
 def clear_markers(frame_id: str, stamp: Time) -> MarkerArray:
-    """One DELETEALL marker: removes the chain from RViz when the goal is forgotten."""
+    """One DELETEALL marker: removes the chain from RViz when the goal is forgotten or the node stops."""
     m = Marker(action=Marker.DELETEALL)
     m.header.frame_id, m.header.stamp = frame_id, stamp
     return MarkerArray(markers=[m])

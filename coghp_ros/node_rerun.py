@@ -3,10 +3,15 @@
 Built on the shared `RunRecorder` (coghp_ros/rerun_log.py), so a policy_node recording has the
 same entities, colours and `step` timeline as a sim_node one. Each new goal starts a new
 "episode" segment (task 0: not an OGBench evaluation task); each action is one step.
+
+Logging runs on a background thread: the control path only puts the arrays on a queue, so encoding
+and writing the recording never delays an action.
 """
 from __future__ import annotations
 
+import queue
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -47,8 +52,34 @@ class NodeRecorder:
                         self.recorder.rec.connect_grpc()
         except Exception as exc:  # noqa: BLE001 - rerun raises several types; the node needs one line
             raise RecorderError(f"rerun_mode {mode}: cannot open the recording ({type(exc).__name__}: {exc})") from None
+        self.error: str | None = None  # the first failure of the background writer; it stops logging then
+        self._queue: queue.Queue = queue.Queue()
+        self._worker = threading.Thread(target=self._drain, name="rerun-log", daemon=True)
+        self._worker.start()
 
     def log(self, observation: np.ndarray, goal: np.ndarray, action: np.ndarray, subgoals: np.ndarray) -> None:
+        """Queue one action's record (the arrays are copied: the caller may reuse its buffers)."""
+        self._queue.put((self._log, (observation.copy(), goal.copy(), action.copy(), subgoals.copy())))
+
+    def reset(self) -> None:
+        self._queue.put((self._reset, ()))
+
+    def close(self) -> None:
+        """Write what is queued, then finish the recording."""
+        self._queue.put(None)
+        self._worker.join()
+        self.recorder.close()
+
+    def _drain(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if self.error is None:
+                fn, args = item
+                try:
+                    fn(*args)
+                except Exception as exc:  # noqa: BLE001 - keep the node alive; reported on /diagnostics
+                    self.error = f"{type(exc).__name__}: {exc}"
+
+    def _log(self, observation: np.ndarray, goal: np.ndarray, action: np.ndarray, subgoals: np.ndarray) -> None:
         """One action: a new goal segment if the goal changed, then the position and the chain."""
         if self._goal is None or not np.array_equal(goal, self._goal):
             self._goal = goal.copy()
@@ -59,12 +90,9 @@ class NodeRecorder:
         self.recorder.log_subgoals(subgoals, observation)
         self.step += 1
 
-    def reset(self) -> None:
+    def _reset(self) -> None:
         self._goal = None
         self.recorder.log_event("reset: goal cleared", level="INFO")
-
-    def close(self) -> None:
-        self.recorder.close()
 
 
 def make_recorder(mode: str, path: str, env_name: str) -> NodeRecorder | None:

@@ -1,7 +1,12 @@
-"""ROS parameter descriptors with descriptions and ranges, shared by the package's nodes."""
+"""ROS parameter descriptors with descriptions and ranges, and the start-up chores shared by the
+package's nodes (`--help`, unknown parameter names, stop signals)."""
 from __future__ import annotations
 
+import signal
+from typing import Iterable, Sequence
+
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
 
 
 def descriptor(description: str, type_: int, *, read_only: bool = True, constraints: str = "",
@@ -14,3 +19,70 @@ def descriptor(description: str, type_: int, *, read_only: bool = True, constrai
     if int_range:
         d.integer_range = [IntegerRange(from_value=int_range[0], to_value=int_range[1], step=1)]
     return d
+
+
+# Declared by rclpy itself on every node.
+BUILTIN_PARAMETERS = ("use_sim_time",)
+
+
+def unknown_overrides(node: Node, known: Iterable[str]) -> list[str]:
+    """Names given with `-p` or a params file that `node` does not declare (rclpy ignores them silently)."""
+    names = set(known) | set(BUILTIN_PARAMETERS)
+    given = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public list of the overrides
+    return sorted(n for n in given if n not in names and not n.startswith("qos_overrides."))
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """`-h` / `--help` among the program's own arguments (outside `--ros-args ... [--]`)."""
+    in_ros = False
+    for a in argv[1:]:
+        if a in ("--ros-args", "--"):
+            in_ros = a == "--ros-args"
+        elif not in_ros and a in ("-h", "--help"):
+            return True
+    return False
+
+
+def init_error(node_name: str, exc: Exception) -> str:
+    """One line for a malformed command line (rcl's message runs on with its parser's internals)."""
+    text = str(exc).splitlines()[0].split(". Error:")[0]
+    return f"{node_name}: error: {text}; arguments are --ros-args -p NAME:=VALUE (see {node_name} --help)"
+
+
+def usage(executable: str, summary: str, topics: Sequence[tuple[str, str, str]],
+          parameters: dict[str, tuple[object, ParameterDescriptor]]) -> str:
+    """`--help` text: how to start the node, its topics (direction, name, type) and parameters."""
+    lines = [f"usage: ros2 run coghp_ros {executable} [--ros-args -p NAME:=VALUE ... "
+             "--params-file FILE -r __ns:=/NAMESPACE -r FROM:=TO]", "", summary, "", "topics (relative names "
+             "follow the node's namespace):"]
+    lines += [f"  {d:5} {name:28} {type_}" for d, name, type_ in topics]
+    lines += ["", "parameters (name, default: description):"]
+    for name, (default, desc) in parameters.items():
+        rw = "" if desc.read_only else " [settable at run time]"
+        lines.append(f"  {name} = {default!r}: {desc.description}{rw}")
+    lines += ["  use_sim_time = False: follow /clock (rclpy's own parameter)", ""]
+    return "\n".join(lines)
+
+
+class StopSignals:
+    """SIGINT and SIGTERM, once: before `spinning()` they raise KeyboardInterrupt wherever the program is
+    (e.g. loading a policy), so start-up ends cleanly; while spinning they only set `requested`, which
+    the spin loop checks (an exception raised inside an executor's callback would be logged as fatal
+    and swallowed). Later signals are ignored, so cleanup (a stop action, closing a recording) runs
+    unbroken. For use with `rclpy.init(signal_handler_options=SignalHandlerOptions.NO)`."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._raise = True
+        signal.signal(signal.SIGINT, self._handle)
+        signal.signal(signal.SIGTERM, self._handle)
+
+    def spinning(self) -> None:
+        self._raise = False
+
+    def _handle(self, signum, frame) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        self.requested = True
+        if self._raise:
+            raise KeyboardInterrupt

@@ -3,21 +3,31 @@
 A managed (lifecycle) node: `configure` loads the policy, `activate` subscribes and starts acting,
 `deactivate` stops. With `autostart` (default) it walks itself to active, so `ros2 run` alone works.
 All checking and deciding happens in `Controller`; this file only moves messages.
+
+The control path (observation in, action out) does nothing else: the subgoal chain is decoded only
+while someone listens (the subgoals topic, the markers, a Rerun recording), markers go out from a
+10 Hz timer on the newest output, Rerun logs from a background thread. No callback can end the
+process: whatever one raises is reported on /diagnostics and its message is dropped.
 """
 from __future__ import annotations
 
+import functools
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from lifecycle_msgs.srv import ChangeState
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_msgs.msg import Float32MultiArray
@@ -25,33 +35,40 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
 from coghp_core.errors import CoGHPError
-from coghp_ros.controller import Controller
+from coghp_ros import interfaces as io
+from coghp_ros.controller import ConfigurationError, Controller
 from coghp_ros.markers import clear_markers, subgoal_markers
 from coghp_ros.messages import InvalidMessage, action_to_msg, subgoals_to_msg
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
-from coghp_ros.params import descriptor
+from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
 
 if TYPE_CHECKING:
     from coghp_core.runtime import PolicyOutput
 
 NODE_NAME = "policy_node"
 CONTROL_MODES = ("event", "timer")
-
-# Event mode answers every observation, so none may be dropped on the way in or out: reliable with
-# room for a burst. Volatile durability keeps it compatible with any reliable publisher.
-STREAM_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
-# Goals: `ros2 topic pub` and RViz's goal tool publish reliable/volatile; only the newest matters.
-GOAL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+DIAGNOSTICS_PERIOD = 1.0  # seconds, on a steady clock: reports go on while a simulation's clock is paused
+VISUALIZATION_PERIOD = 0.1  # markers at 10 Hz from the newest output, off the control path
 DEFAULT_QOS = 10
 
+TOPICS = (
+    ("sub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
+    ("sub", io.GOAL, "std_msgs/Float32MultiArray (transient-local)"),
+    ("sub", io.GOAL_POSE, "geometry_msgs/PoseStamped"),
+    ("pub", io.ACTION, "std_msgs/Float32MultiArray"),
+    ("pub", io.SUBGOALS, "std_msgs/Float32MultiArray"),
+    ("pub", io.MARKERS, "visualization_msgs/MarkerArray"),
+    ("pub", io.DIAGNOSTICS, "diagnostic_msgs/DiagnosticArray"),
+    ("srv", "~/reset", "std_srvs/Trigger"),
+    ("srv", "~/set_enabled", "std_srvs/SetBool"),
+)
 
 # name -> (default, descriptor). Read-only where a change would need a reload or new timers.
 PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "policy_path": ("", descriptor(
-        "exported policy directory or file (`coghp export RUN --out DIR`); required",
-        ParameterType.PARAMETER_STRING)),
+        "exported policy directory or file (`coghp export RUN --out DIR`; shipped ones are installed under "
+        "share/coghp_ros/policies/); required", ParameterType.PARAMETER_STRING)),
     "autostart": (True, descriptor(
         "configure and activate at start, so `ros2 run` alone serves actions; false: wait for "
         "lifecycle transitions", ParameterType.PARAMETER_BOOL)),
@@ -69,8 +86,11 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "num_threads": (1, descriptor(
         "CPU threads for inference", ParameterType.PARAMETER_INTEGER, int_range=(1, 256))),
     "frame_id": ("map", descriptor(
-        "frame of the subgoal markers and of goal_pose messages", ParameterType.PARAMETER_STRING,
+        "frame of the subgoal markers and of goal_pose messages; not empty", ParameterType.PARAMETER_STRING,
         read_only=False)),
+    "stop_action": (True, descriptor(
+        "safe stop: after acting, publish one zero action (clipped into the action bounds) on deactivate, "
+        "set_enabled false, reset and shutdown", ParameterType.PARAMETER_BOOL, read_only=False)),
     "rerun_mode": ("off", descriptor(
         "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
         "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
@@ -80,8 +100,35 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
 }
 
 
-class ConfigurationError(CoGHPError):
-    """A parameter value the node cannot start with."""
+def _callback(method: Callable) -> Callable:
+    """A subscription or timer callback that cannot end the process: a refused message is logged
+    (throttled); anything else is reported on /diagnostics as an error and the message dropped."""
+
+    @functools.wraps(method)
+    def run(self: PolicyNode, *args) -> None:
+        try:
+            method(self, *args)
+        except InvalidMessage as exc:
+            self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=1.0)
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            self._callback_failed(method.__name__, exc)
+
+    return run
+
+
+def _service(method: Callable) -> Callable:
+    """A service callback that answers `success=False` with the reason instead of raising."""
+
+    @functools.wraps(method)
+    def run(self: PolicyNode, request, response):
+        try:
+            return method(self, request, response)
+        except Exception as exc:  # noqa: BLE001 - a service call must not end the process
+            self._callback_failed(method.__name__, exc)
+            response.success, response.message = False, f"failed: {type(exc).__name__}: {exc}"
+            return response
+
+    return run
 
 
 class PolicyNode(LifecycleNode):
@@ -89,22 +136,63 @@ class PolicyNode(LifecycleNode):
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, desc) in PARAMETERS.items():
             self.declare_parameter(name, default, desc)
+        unknown = unknown_overrides(self, PARAMETERS)
+        if unknown:
+            self.get_logger().warning(f"ignoring unknown parameter(s) {', '.join(unknown)}: "
+                                      f"{NODE_NAME} --help lists its parameters")
+        self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.controller: Controller | None = None
         self.config_error: str | None = None
         self._active = False
+        self._finalized = False
+        self._moving = False  # an action went out since the last stop action
         self._frame_id = self._param("frame_id")
         self._inputs: list[Subscription] = []
         self._act_timer: Timer | None = None
         self._action_pub = self._subgoal_pub = self._marker_pub = None
         self._recorder: NodeRecorder | None = None
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DEFAULT_QOS)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self._shown: tuple | None = None  # (observation, goal, output) for the markers, until published
+        self._callback_errors = 0
+        self._last_callback_error: str | None = None
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_pub = self.create_publisher(DiagnosticArray, io.DIAGNOSTICS, DEFAULT_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
+        self.create_timer(VISUALIZATION_PERIOD, self._publish_markers, clock=steady)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/set_enabled", self._on_set_enabled)
+        self._guard_change_state()
 
     def _param(self, name: str):
         return self.get_parameter(name).value
+
+    def _guard_change_state(self) -> None:
+        """Refuse a ChangeState request for a transition that the current state does not have.
+
+        rclpy 7.1.6 raises RCLError inside the service callback for an invalid transition id and the
+        process ends (ros2/rclpy#1209); here the request is answered `success=False` instead."""
+        service = getattr(self, "_service_change_state", None)  # rclpy keeps no public handle on it
+        if service is None:
+            return
+        original = service.callback
+
+        def change_state(request: ChangeState.Request, response: ChangeState.Response) -> ChangeState.Response:
+            state = self._state_machine.current_state[1]
+            available = {t[0]: t[1] for t in self._state_machine.available_transitions}
+            if not request.transition.label and request.transition.id not in available:
+                self.get_logger().warning(
+                    f"refused lifecycle transition id {request.transition.id} in state '{state}': available "
+                    + (", ".join(f"{i} ({label})" for i, label in sorted(available.items())) or "none"))
+                response.success = False
+                return response
+            try:
+                return original(request, response)
+            except Exception as exc:  # noqa: BLE001 - e.g. RCLError: the state is unchanged; say so, stay up
+                self.get_logger().warning(f"refused lifecycle transition in state '{state}': {exc}")
+                response.success = False
+                return response
+
+        service.callback = change_state
 
     # --- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -117,9 +205,9 @@ class PolicyNode(LifecycleNode):
         except Exception as exc:  # noqa: BLE001 - rclpy swallows it silently; say what went wrong, in one line
             return self._configure_failed(f"cannot load policy: {type(exc).__name__}: {exc}")
         self.controller, self.config_error = controller, None
-        self._action_pub = self.create_lifecycle_publisher(Float32MultiArray, "/coghp/action", STREAM_QOS)
-        self._subgoal_pub = self.create_lifecycle_publisher(Float32MultiArray, "/coghp/subgoals", STREAM_QOS)
-        self._marker_pub = self.create_lifecycle_publisher(MarkerArray, "/coghp/subgoal_markers", DEFAULT_QOS)
+        self._action_pub = self.create_lifecycle_publisher(Float32MultiArray, io.ACTION, io.STREAM_QOS)
+        self._subgoal_pub = self.create_lifecycle_publisher(Float32MultiArray, io.SUBGOALS, io.STREAM_QOS)
+        self._marker_pub = self.create_lifecycle_publisher(MarkerArray, io.MARKERS, DEFAULT_QOS)
         m = self.controller.meta
         self.get_logger().info(
             f"loaded {m.env_name} policy: observation {m.obs_dim}, goal {m.goal_dim}, action {m.action_dim}, "
@@ -133,9 +221,9 @@ class PolicyNode(LifecycleNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._inputs = [
-            self.create_subscription(Float32MultiArray, "/coghp/observation", self._on_observation, STREAM_QOS),
-            self.create_subscription(Float32MultiArray, "/coghp/goal", self._on_goal, GOAL_QOS),
-            self.create_subscription(PoseStamped, "/coghp/goal_pose", self._on_goal_pose, GOAL_QOS),
+            self.create_subscription(Float32MultiArray, io.OBSERVATION, self._on_observation, io.OBSERVATION_QOS),
+            self.create_subscription(Float32MultiArray, io.GOAL, self._on_goal, io.GOAL_QOS),
+            self.create_subscription(PoseStamped, io.GOAL_POSE, self._on_goal_pose, io.POSE_QOS),
         ]
         if not self.controller.event_mode:
             self._act_timer = self.create_timer(1.0 / self._param("rate_hz"), self._on_timer)
@@ -143,6 +231,9 @@ class PolicyNode(LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        # The goal goes with the activation: a re-activated node acts only on a goal sent (or latched)
+        # after it, never on one a robot may have been driven away from meanwhile.
+        self._stop("deactivated", forget=True)
         self._active = False
         self._drop_inputs()
         return super().on_deactivate(state)
@@ -152,7 +243,9 @@ class PolicyNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop("shutting down", forget=True)
         self._active = False
+        self._finalized = True
         self._drop_inputs()
         self._release()
         return TransitionCallbackReturn.SUCCESS
@@ -161,6 +254,8 @@ class PolicyNode(LifecycleNode):
         mode = self._param("control_mode")
         if mode not in CONTROL_MODES:
             raise ConfigurationError(f"control_mode '{mode}' is not one of: {', '.join(CONTROL_MODES)}")
+        if not self._param("frame_id"):
+            raise ConfigurationError("frame_id is empty: give the markers' frame, e.g. -p frame_id:=map")
         path = self._param("policy_path")
         if not path:
             raise ConfigurationError(
@@ -185,75 +280,123 @@ class PolicyNode(LifecycleNode):
                 self.destroy_lifecycle_publisher(pub)
         self._action_pub = self._subgoal_pub = self._marker_pub = None
         self.controller = None
+        self._shown = None
         if self._recorder is not None:
             self._recorder.close()
             self._recorder = None
+
+    def _stop(self, why: str, forget: bool) -> None:
+        """The safe stop while active: one zero action if any action went out since the last stop,
+        markers cleared when the goal is forgotten."""
+        if not self._active or self.controller is None:
+            return
+        if self._moving and self._param("stop_action"):
+            self._action_pub.publish(action_to_msg(self.controller.stop_action()))
+            self.get_logger().info(f"{why}: published the stop (zero) action")
+        self._moving = False
+        if forget:
+            self.controller.reset()
+            self._shown = None
+            self._marker_pub.publish(clear_markers(self._frame_id, self.get_clock().now().to_msg()))
+
+    def stop_for_exit(self) -> None:
+        """Stopped by a signal rather than a lifecycle shutdown: the same safe stop, once."""
+        try:
+            self._stop("stopping", forget=True)
+        except Exception as exc:  # noqa: BLE001 - the process is exiting; a failed stop is worth a line only
+            self.get_logger().error(f"could not publish the stop action: {exc}")
 
     # --- callbacks --------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _watched(self) -> bool:
+        """Whether anyone looks at the subgoal chain (decoding it costs part of a forward pass)."""
+        return (self._recorder is not None or self._subgoal_pub.get_subscription_count() > 0
+                or self._marker_pub.get_subscription_count() > 0)
+
+    @_callback
     def _on_observation(self, msg: Float32MultiArray) -> None:
-        try:
-            out = self.controller.observe(msg.data, self._now())
-        except InvalidMessage as exc:
-            self._log_rejected(exc)
-            return
+        out = self.controller.observe(msg.data, self._now(), decode=self._watched())
         if out is not None:
             self._publish(out)
 
+    @_callback
     def _on_goal(self, msg: Float32MultiArray) -> None:
-        try:
-            self.controller.set_goal(msg.data)
-        except InvalidMessage as exc:
-            self._log_rejected(exc)
+        self.controller.set_goal(msg.data)
 
+    @_callback
     def _on_goal_pose(self, msg: PoseStamped) -> None:
-        try:
-            self.controller.set_goal_pose(msg, self._frame_id)
-        except InvalidMessage as exc:
-            self._log_rejected(exc)
+        self.controller.set_goal_pose(msg, self._frame_id)
 
+    @_callback
     def _on_timer(self) -> None:
-        out = self.controller.act_on_latest(self._now())
+        out = self.controller.act_on_latest(self._now(), decode=self._watched())
         if out is not None:
             self._publish(out)
 
     def _publish(self, out: PolicyOutput) -> None:
         # The action first: it is what a robot waits for; the rest is for people watching.
         self._action_pub.publish(action_to_msg(out.action))
-        if self._subgoal_pub.get_subscription_count():
-            self._subgoal_pub.publish(subgoals_to_msg(out.subgoals))
+        self._moving = True
+        if out.subgoals is None:
+            return
         c = self.controller
-        if self._marker_pub.get_subscription_count():
-            self._marker_pub.publish(subgoal_markers(c.observation, out.subgoals, c.goal, c.meta.xy_indices,
-                                                     self._frame_id, self.get_clock().now().to_msg(),
-                                                     env_name=c.meta.env_name))
+        if self._subgoal_pub.get_subscription_count():  # each chain right after its action (recorders match them)
+            self._subgoal_pub.publish(subgoals_to_msg(out.subgoals))
+        self._shown = (c.observation, c.goal, out)
         if self._recorder is not None:
             self._recorder.log(c.observation, c.goal, out.action, out.subgoals)
 
-    def _log_rejected(self, exc: InvalidMessage) -> None:
-        self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=1.0)
+    @_callback
+    def _publish_markers(self) -> None:
+        if self._shown is None or self._marker_pub is None or not self._marker_pub.get_subscription_count():
+            return
+        observation, goal, out = self._shown
+        self._shown = None
+        meta = self.controller.meta
+        self._marker_pub.publish(subgoal_markers(observation, out.subgoals, goal, meta.xy_indices, self._frame_id,
+                                                 self.get_clock().now().to_msg(), env_name=meta.env_name))
 
+    def _callback_failed(self, where: str, exc: Exception) -> None:
+        reason = f"internal error in {where}: {type(exc).__name__}: {exc}; message dropped"
+        self._callback_errors += 1
+        self._last_callback_error = reason
+        if self.controller is not None:
+            self.controller.record_failure(reason)
+        self.get_logger().error(reason, throttle_duration_sec=1.0)
+
+    @_service
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.controller is None:
             response.success, response.message = False, "not configured: no policy loaded"
             return response
+        self._stop("reset", forget=False)
         self.controller.reset()
+        self._shown = None
         if self._recorder is not None:
             self._recorder.reset()
         self._marker_pub.publish(clear_markers(self._frame_id, self.get_clock().now().to_msg()))
         response.success, response.message = True, "goal and observation cleared; waiting for goal"
         return response
 
+    @_service
     def _on_set_enabled(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         if self.controller is None:
             response.success, response.message = False, "not configured: no policy loaded"
             return response
+        if not request.data:
+            self._stop("disabled", forget=False)
         self.controller.enabled = request.data
         response.success = True
         response.message = "actions enabled" if request.data else "actions disabled"
         return response
+
+    def _check_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name == "frame_id" and not p.value:
+                return SetParametersResult(successful=False, reason="frame_id must not be empty")
+        return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         for p in params:
@@ -262,17 +405,27 @@ class PolicyNode(LifecycleNode):
             elif self.controller is not None and p.name in ("temperature", "observation_timeout"):
                 setattr(self.controller, p.name, p.value)
 
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name=f"{self.get_name()}: policy", hardware_id=self._param("policy_path"))
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """The node's health now; closes the controller's report period."""
+        status = DiagnosticStatus(name=f"{self.get_fully_qualified_name()}: policy",
+                                  hardware_id=self._param("policy_path"))
         if self.controller is None:
             status.level = DiagnosticStatus.ERROR if self.config_error else DiagnosticStatus.WARN
-            status.message = self.config_error or "unconfigured: no policy loaded"
-        else:
-            report = self.controller.report(self._now(), active=self._active)
-            status.level = bytes([int(report.level)])
-            status.message = report.message
-            status.values = [KeyValue(key=k, value=v) for k, v in report.values]
-        msg = DiagnosticArray(status=[status])
+            status.message = self.config_error or (
+                "finalized (lifecycle shutdown): not acting" if self._finalized else "unconfigured: no policy loaded")
+            return status
+        report = self.controller.report(self._now(), active=self._active)
+        status.level = bytes([int(report.level)])
+        status.message = report.message
+        values = report.values + [("callback errors", str(self._callback_errors))]
+        if self._recorder is not None and self._recorder.error:
+            values.append(("rerun error", self._recorder.error))
+        status.values = [KeyValue(key=k, value=v) for k, v in values]
+        return status
+
+    @_callback
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
 
@@ -289,22 +442,37 @@ class PolicyNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    if wants_help(sys.argv if args is None else args):
+        print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
+        return 0
+    try:
+        # Own signal handling: the stop action still goes out on Ctrl-C / SIGTERM, and a signal while
+        # the policy loads ends the process cleanly instead of with a traceback.
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
+        print(init_error(NODE_NAME, exc), file=sys.stderr)
+        return 2
+    signals = StopSignals()
     node: PolicyNode | None = None
     try:
         node = PolicyNode()
         if node.get_parameter("autostart").value and not node.start():
             return 1
-        executor = SingleThreadedExecutor()
+        # rclpy's EventsExecutor, driven by spin_once: ~0.4 ms less per round trip than the
+        # SingleThreadedExecutor; its spin() starves timers in the pinned wheel.
+        executor = EventsExecutor()
         executor.add_node(node)
-        executor.spin()
+        signals.spinning()
+        while rclpy.ok() and not signals.requested:
+            executor.spin_once(timeout_sec=0.1)
     except ParameterException as exc:
         print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        return 1
+        return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
+            node.stop_for_exit()
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -8,8 +8,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 
 from coghp_core.runtime import Policy
-from coghp_ros.controller import Controller
-from coghp_ros.diagnostics import WAITING_FOR_GOAL, WAITING_FOR_OBSERVATION, Level
+from coghp_ros.controller import ConfigurationError, Controller, RejectedAction
+from coghp_ros.diagnostics import NO_ACTION_YET, WAITING_FOR_GOAL, WAITING_FOR_OBSERVATION, Level
 from coghp_ros.messages import InvalidMessage
 
 # Small networks and H = 2 (two subgoals): the behaviour under test does not depend on their size.
@@ -155,7 +155,64 @@ class _Broken:
 def test_bad_policy_action_is_never_returned(policy, bad):
     c = Controller(_Broken(policy, bad), event_mode=True)
     c.set_goal(GOAL)
-    assert c.observe(_obs(), now=0.0) is None
+    with pytest.raises(RejectedAction, match="policy produced an invalid action"):
+        c.observe(_obs(), now=0.0)
     report = c.report(now=0.1)
     assert report.level == Level.ERROR and "policy produced an invalid action" in report.message
     assert _values(report)["actions published"] == "0"
+    # No further input: the refused action still stands, so the next period is ERROR too (not OK).
+    report = c.report(now=1.1)
+    assert report.level == Level.ERROR and "newest action rejected; none published since" in report.message
+    # A good action clears it.
+    c.policy = policy
+    assert c.observe(_obs(), now=1.2) is not None
+    assert c.report(now=1.3).level == Level.OK
+
+
+def test_a_node_that_never_acted_is_not_ok(policy):
+    timer = Controller(policy, event_mode=False)
+    timer.set_goal(GOAL)
+    timer.observe(_obs(), now=0.0)  # goal and a fresh observation, but no action has gone out yet
+    assert (timer.report(now=0.1).level, timer.report(now=0.1).message) == (Level.WARN, NO_ACTION_YET)
+    timer.act_on_latest(now=0.2)
+    assert timer.report(now=0.3).level == Level.OK
+
+
+def test_a_failing_policy_costs_one_action_not_the_controller(policy):
+    class Raising:
+        meta = policy.meta
+
+        def act(self, *args, **kwargs):
+            raise ValueError("operands could not be broadcast together")
+
+    c = Controller(Raising(), event_mode=True)
+    c.set_goal(GOAL)
+    with pytest.raises(RejectedAction, match=r"policy failed \(ValueError: operands could not be broadcast"):
+        c.observe(_obs(), now=0.0)
+    assert c.report(now=0.1).level == c.report(now=1.1).level == Level.ERROR
+
+
+@pytest.mark.parametrize("xy", [(0, 2), (-1, 0), (1, 1), (0.0, 1.0), (True, 0), (0,)])
+def test_bad_xy_indices_are_refused_at_construction(policy, xy):
+    class WithIndices:
+        meta = replace(policy.meta, xy_indices=xy)
+
+    with pytest.raises(ConfigurationError, match=r"xy_indices .* are not two distinct integers in 0\.\.1"):
+        Controller(WithIndices(), event_mode=True)
+
+
+def test_decode_false_skips_the_subgoals_but_not_the_action(event, policy):
+    event.set_goal(GOAL)
+    full = event.observe(_obs(), now=0.0)
+    bare = event.observe(_obs(), now=0.1, decode=False)
+    assert bare.subgoals is None and full.subgoals.shape == (2, 2)
+    np.testing.assert_array_equal(bare.action, full.action)
+
+
+def test_stop_action_is_zero_moved_into_the_bounds(policy):
+    assert Controller(policy, event_mode=True).stop_action().tolist() == [0.0, 0.0]
+
+    class Shifted:
+        meta = replace(policy.meta, action_low=[0.5, -1.0], action_high=[1.0, -0.25])
+
+    assert Controller(Shifted(), event_mode=True).stop_action().tolist() == [0.5, -0.25]

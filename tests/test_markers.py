@@ -71,3 +71,9 @@ def test_no_subgoals_leaves_the_line_agent_to_goal():
 def test_clear_is_one_deleteall(frame):
     arr = clear_markers(frame, STAMP)
     assert [(m.action, m.header.frame_id) for m in arr.markers] == [(Marker.DELETEALL, frame)]
+
+
+def test_every_marker_expires_unless_renewed():
+    arr = subgoal_markers(np.zeros(2, np.float32), np.ones((3, 2), np.float32), np.ones(2, np.float32),
+                          (0, 1), "map", STAMP)
+    assert [(m.lifetime.sec, m.lifetime.nanosec) for m in arr.markers] == [(1, 0)] * 4  # 0 would mean forever

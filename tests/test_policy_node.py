@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState
+from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -30,15 +31,16 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from coghp_core.runtime import Policy
-from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS
+from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS, subgoal_color
 from coghp_ros.messages import subgoals_from_msg
-from coghp_ros.policy_node import GOAL_QOS, STREAM_QOS
+from coghp_ros.interfaces import GOAL_QOS, OBSERVATION_QOS, POSE_QOS, STREAM_QOS
 
 NODE = Path(sys.executable).with_name("policy_node")
 ENV = "pointmaze-medium-navigate-v0"
-STATUS_NAME = "policy_node: policy"
+STATUS_NAME = "/policy_node: policy"
 WAIT = 30.0  # upper bound for anything to happen; reached only when something is broken
 GOAL = np.array([20.0, 20.0], np.float32)
+STOP = np.zeros(2, np.float32)  # the safe stop: pointmaze's zero action lies within its bounds
 
 
 @pytest.fixture(scope="module")
@@ -47,9 +49,9 @@ def reference(tiny_policy_dir) -> Policy:
 
 
 @contextmanager
-def policy_node(env: dict[str, str], *params: str) -> Iterator[subprocess.Popen]:
+def policy_node(env: dict[str, str], *params: str, ros_args: tuple[str, ...] = ()) -> Iterator[subprocess.Popen]:
     args = [a for p in params for a in ("-p", p)]
-    proc = subprocess.Popen([str(NODE), "--ros-args", *args], env=env, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([str(NODE), "--ros-args", *ros_args, *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
         yield proc
@@ -66,33 +68,35 @@ def policy_node(env: dict[str, str], *params: str) -> Iterator[subprocess.Popen]
 class Client:
     """Publishes the node's inputs, records its outputs, calls its services."""
 
-    def __init__(self) -> None:
+    def __init__(self, ns: str = "") -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = Node("policy_node_test_client", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         n = self.node
-        self.obs_pub = n.create_publisher(Float32MultiArray, "/coghp/observation", STREAM_QOS)
-        self.goal_pub = n.create_publisher(Float32MultiArray, "/coghp/goal", GOAL_QOS)
-        self.pose_pub = n.create_publisher(PoseStamped, "/coghp/goal_pose", GOAL_QOS)
+        self.status_name = f"{ns}{STATUS_NAME}"
+        self.obs_pub = n.create_publisher(Float32MultiArray, f"{ns}/coghp/observation", OBSERVATION_QOS)
+        self.goal_pub = n.create_publisher(Float32MultiArray, f"{ns}/coghp/goal", GOAL_QOS)
+        self.pose_pub = n.create_publisher(PoseStamped, f"{ns}/coghp/goal_pose", POSE_QOS)
         self.actions: list[np.ndarray] = []
         self.subgoals: list[Float32MultiArray] = []
         self.markers: list[MarkerArray] = []
         self.status: list[DiagnosticStatus] = []
         self.subs = [
-            n.create_subscription(Float32MultiArray, "/coghp/action",
+            n.create_subscription(Float32MultiArray, f"{ns}/coghp/action",
                                   lambda m: self.actions.append(np.asarray(m.data, np.float32)), STREAM_QOS),
-            n.create_subscription(Float32MultiArray, "/coghp/subgoals", self.subgoals.append, STREAM_QOS),
-            n.create_subscription(MarkerArray, "/coghp/subgoal_markers", self.markers.append, 10),
+            n.create_subscription(Float32MultiArray, f"{ns}/coghp/subgoals", self.subgoals.append, STREAM_QOS),
+            n.create_subscription(MarkerArray, f"{ns}/coghp/subgoal_markers", self.markers.append, 10),
             n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10),
         ]
-        self.reset_cli = n.create_client(Trigger, "/policy_node/reset")
-        self.enable_cli = n.create_client(SetBool, "/policy_node/set_enabled")
-        self.lifecycle_cli = n.create_client(ChangeState, "/policy_node/change_state")
+        self.reset_cli = n.create_client(Trigger, f"{ns}/policy_node/reset")
+        self.enable_cli = n.create_client(SetBool, f"{ns}/policy_node/set_enabled")
+        self.lifecycle_cli = n.create_client(ChangeState, f"{ns}/policy_node/change_state")
+        self.params_cli = n.create_client(SetParameters, f"{ns}/policy_node/set_parameters")
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        self.status += [s for s in msg.status if s.name == STATUS_NAME]  # other nodes share the topic
+        self.status += [s for s in msg.status if s.name == self.status_name]  # other nodes share the topic
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -214,7 +218,8 @@ def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, tiny_po
             (line,) = [m for m in markers if m.ns == CHAIN_NS]
             near, far = subgoals[1], subgoals[0]
             assert [_xy(m.pose.position) for m in spheres] == [tuple(near.astype(float)), tuple(far.astype(float))]
-            assert [(m.color.r, m.color.g, m.color.b) for m in spheres] == [(0, 0, 1), (1, 0, 0)]  # near blue, far red
+            rgb = [np.float32([c.r, c.g, c.b]).tolist() for c in (m.color for m in spheres)]  # float32 on the wire
+            assert rgb == [np.float32([c.r, c.g, c.b]).tolist() for c in (subgoal_color(0, 2), subgoal_color(1, 2))]
             assert line.type == Marker.LINE_STRIP
             assert [_xy(p) for p in line.points] == [tuple(v.astype(float)) for v in (obs, near, far, GOAL)]
             assert all(m.header.frame_id == "world" for m in markers)
@@ -244,7 +249,7 @@ def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, tiny_poli
         np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, reference.goal_from_xy(x, y)).action)
 
 
-def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
+def test_set_enabled_and_reset_with_safe_stops(ros_env, client, tiny_policy_dir, reference):
     obs_a, obs_b, obs_c = observations(3, seed=1)
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
         client.prime(GOAL, obs_a, reference)
@@ -252,6 +257,8 @@ def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
         seen, acted = int(before["observations received"]), before["actions published"]
         off = client.call(client.enable_cli, SetBool.Request(data=False))
         assert (off.success, off.message) == (True, "actions disabled")
+        client.spin_until(lambda: len(client.actions) == 1, "the stop action on disable")
+        np.testing.assert_array_equal(client.actions.pop(), STOP)
         client.obs_pub.publish(vec_msg(obs_a))
         status = client.processed(seen + 1)
         assert "disabled" in status.message and _values(status)["actions published"] == acted
@@ -263,6 +270,8 @@ def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
         markers_before = len(client.markers)
         done = client.call(client.reset_cli, Trigger.Request())
         assert done.success and "cleared" in done.message
+        client.spin_until(lambda: len(client.actions) == 2, "the stop action on reset")
+        np.testing.assert_array_equal(client.actions[-1], STOP)
         # subgoal markers of obs_b's action may still be in flight: wait for the reset's own message
         client.spin_until(lambda: any([m.action for m in arr.markers] == [Marker.DELETEALL]
                                       for arr in client.markers[markers_before:]), "the DELETEALL marker")
@@ -271,9 +280,9 @@ def test_set_enabled_and_reset(ros_env, client, tiny_policy_dir, reference):
         assert status.message == "waiting for goal"  # the goal is forgotten: no action for obs_a
         goal = np.array([3.0, 21.0], np.float32)
         client.spin_until(lambda: (client.goal_pub.publish(vec_msg(goal)), client.obs_pub.publish(vec_msg(obs_c)),
-                                   client.executor.spin_once(timeout_sec=0.05), len(client.actions) > 1)[-1],
+                                   client.executor.spin_once(timeout_sec=0.05), len(client.actions) > 2)[-1],
                           "an action for the new goal")
-        assert all(np.array_equal(a, reference.act(obs_c, goal).action) for a in client.actions[1:])
+        assert all(np.array_equal(a, reference.act(obs_c, goal).action) for a in client.actions[2:])
 
 
 def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_dir, reference):
@@ -291,11 +300,12 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_di
         first_status = len(client.status)
         sent_bad = 0
         for i, obs in enumerate(good):
-            # Ten malformed messages before each good observation; at most eleven in flight, well
-            # inside the reliable queue depth, so none is lost to the QoS and every one is judged.
-            for j in rng.integers(0, len(bad_observations), 10):
+            # Three malformed messages before each good observation (a fourth, huge one every 50): at
+            # most five in flight, within the node's observation queue (OBSERVATION_DEPTH), so none
+            # is lost to the QoS and every one is judged.
+            for j in rng.integers(0, len(bad_observations), 3):
                 client.obs_pub.publish(vec_msg(bad_observations[j]))
-            sent_bad += 10
+            sent_bad += 3
             if i % 10 == 0:
                 client.goal_pub.publish(vec_msg(bad_goals[i // 10 % len(bad_goals)]))
                 client.pose_pub.publish(bad_poses[i // 10 % len(bad_poses)])
@@ -350,18 +360,22 @@ def test_lifecycle_without_autostart(ros_env, client, tiny_policy_dir, reference
             result = client.call(client.lifecycle_cli, ChangeState.Request(transition=Transition(id=transition)))
             assert result.success
         client.prime(GOAL, obs, reference)
-        np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, GOAL).action)
-        # Deactivate stops acting (and says so), activate resumes with the same goal.
+        want = reference.act(obs, GOAL).action
+        np.testing.assert_array_equal(client.ping_obs(obs), want)
+        # Deactivate sends one stop action and stops acting (and says so).
         result = client.call(client.lifecycle_cli, ChangeState.Request(
             transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
         assert result.success
+        client.spin_until(lambda: len(client.actions) == 2, "the stop action on deactivate")
+        np.testing.assert_array_equal(client.actions[-1], STOP)
         client.wait_status(lambda s: s.message == "inactive (lifecycle): not acting", "WARN inactive")
+        # Activate forgets nothing it should keep: the latched goal (transient-local) comes again.
         result = client.call(client.lifecycle_cli, ChangeState.Request(
             transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
         assert result.success
         client.spin_until(lambda: (client.obs_pub.publish(vec_msg(obs)), client.executor.spin_once(timeout_sec=0.05),
-                                   len(client.actions) > 1)[-1], "an action after re-activation")
-        assert all(np.array_equal(a, reference.act(obs, GOAL).action) for a in client.actions)
+                                   len(client.actions) > 2)[-1], "an action after re-activation")
+        assert all(np.array_equal(a, want) for a in client.actions[2:])
 
 
 def _start_failure(env: dict[str, str], *params: str) -> tuple[int, list[str]]:
@@ -403,7 +417,7 @@ def test_truncated_weights_exit_with_one_clear_line(ros_env, tmp_path, tiny_poli
     (broken / "weights.safetensors").write_bytes((tiny_policy_dir / "weights.safetensors").read_bytes()[:1000])
     code, lines = _start_failure(ros_env, f"policy_path:={broken}")
     assert code != 0 and len(lines) == 1, lines
-    assert "corrupt or truncated" in lines[0]
+    assert "weights.safetensors" in lines[0] and ("corrupt or truncated" in lines[0] or "SHA-256" in lines[0])
 
 
 def _rrd_values(path: Path, entity: str, column: str) -> list:
@@ -442,3 +456,237 @@ def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, tiny_policy_dir):
     code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "rerun_mode:=bogus")
     assert code != 0 and len(lines) == 1, lines
     assert "rerun_mode 'bogus' is not one of: off, save, spawn, connect" in lines[0]
+
+
+def _deleteall_since(client: Client, start: int) -> bool:
+    return any([m.action for m in arr.markers] == [Marker.DELETEALL] for arr in client.markers[start:])
+
+
+def _publish_until_counted(client: Client, obs: np.ndarray, count: int) -> DiagnosticStatus:
+    """Publish `obs` until a status counts `count` observations (a fresh subscription may miss the first)."""
+    start = len(client.status)
+
+    def counted() -> bool:
+        client.obs_pub.publish(vec_msg(obs))
+        client.executor.spin_once(timeout_sec=0.05)
+        return any(int(_values(s)["observations received"]) >= count for s in client.status[start:])
+
+    client.spin_until(counted, f"{count} observations counted")
+    return next(s for s in client.status[start:] if int(_values(s)["observations received"]) >= count)
+
+
+def test_namespace_and_wildcard_params_file(ros_env, tiny_policy_dir, reference, tmp_path):
+    """-r __ns:=/robot1 moves every topic and service under /robot1; a `/**:` params file applies there."""
+    params = tmp_path / "params.yaml"
+    params.write_text(f"/**:\n  ros__parameters:\n    policy_path: {tiny_policy_dir}\n    frame_id: world\n")
+    client = Client(ns="/robot1")
+    root_obs = client.node.create_publisher(Float32MultiArray, "/coghp/observation", OBSERVATION_QOS)
+    try:
+        with policy_node(ros_env, ros_args=("-r", "__ns:=/robot1", "--params-file", str(params))):
+            obs = observations(1, seed=21)[0]
+            client.prime(GOAL, obs, reference)
+            np.testing.assert_array_equal(client.ping_obs(obs), reference.act(obs, GOAL).action)
+            client.spin_until(lambda: bool(client.markers), "markers under the namespace")
+            assert all(m.header.frame_id == "world" for m in client.markers[-1].markers)
+            status = client.wait_status(lambda s: True, "/robot1/policy_node's status")
+            assert status.name == "/robot1/policy_node: policy" and status.hardware_id == str(tiny_policy_dir)
+            assert root_obs.get_subscription_count() == 0  # nothing listens outside the namespace
+            assert client.reset_cli.service_name == "/robot1/policy_node/reset" and client.call(
+                client.reset_cli, Trigger.Request()).success
+    finally:
+        client.close()
+
+
+def test_invalid_transition_is_refused_and_deactivate_forgets_the_goal(ros_env, client, tiny_policy_dir, reference):
+    obs = observations(1, seed=11)[0]
+    x, y = 4.5, 17.25
+    want = reference.act(obs, reference.goal_from_xy(x, y)).action
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}") as proc:
+        client.connected()
+        assert client.lifecycle_cli.wait_for_service(timeout_sec=WAIT)
+        # The goal only via goal_pose (volatile): nothing can bring it back after a deactivation.
+        client.spin_until(lambda: (client.pose_pub.publish(pose_msg(x, y)), client.obs_pub.publish(vec_msg(obs)),
+                                   client.executor.spin_once(timeout_sec=0.05), bool(client.actions))[-1],
+                          "an action after goal_pose")
+        # Active has no transition 3 (activate): rclpy would raise RCLError and end the process.
+        refused = client.call(client.lifecycle_cli, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
+        assert refused.success is False
+        np.testing.assert_array_equal(client.ping_obs(obs), want)
+        assert proc.poll() is None
+
+        acted, markers = len(client.actions), len(client.markers)
+        for transition in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_ACTIVATE):
+            assert client.call(client.lifecycle_cli, ChangeState.Request(transition=Transition(id=transition))).success
+        client.spin_until(lambda: len(client.actions) > acted and _deleteall_since(client, markers),
+                          "the stop action and cleared markers on deactivate")
+        np.testing.assert_array_equal(client.actions[acted], STOP)
+        seen = int(_values(client.wait_status(lambda s: True, "a status"))["observations received"])
+        status = _publish_until_counted(client, obs, seen + 1)
+        assert status.message == "waiting for goal"  # the goal went with the deactivation
+        assert len(client.actions) == acted + 1
+
+        done = client.call(client.lifecycle_cli, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_ACTIVE_SHUTDOWN)))
+        assert done.success
+        final = client.wait_status(lambda s: "finalized" in s.message, "a finalized status")
+        assert final.message == "finalized (lifecycle shutdown): not acting"
+        again = client.call(client.lifecycle_cli, ChangeState.Request(
+            transition=Transition(id=Transition.TRANSITION_CONFIGURE)))
+        assert again.success is False and proc.poll() is None
+
+
+def test_a_late_node_gets_the_latched_goal_and_sigint_stops_safely(ros_env, client, tiny_policy_dir, reference):
+    """sim_node latches the goal once per episode: a policy (re)started after that must still act."""
+    obs = observations(1, seed=12)[0]
+    client.goal_pub.publish(vec_msg(GOAL))  # once, before the node exists
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}") as proc:
+        client.spin_until(lambda: (client.obs_pub.publish(vec_msg(obs)), client.executor.spin_once(timeout_sec=0.05),
+                                   bool(client.actions))[-1], "an action on the latched goal")
+        np.testing.assert_array_equal(client.actions[-1], reference.act(obs, GOAL).action)
+        acted = len(client.actions)
+        proc.send_signal(signal.SIGINT)
+        client.spin_until(lambda: len(client.actions) > acted, "the stop action on SIGINT")
+        np.testing.assert_array_equal(client.actions[-1], STOP)
+        assert proc.wait(WAIT) == 0
+        assert "Traceback" not in proc.stdout.read()
+
+
+def test_diagnostics_go_on_with_use_sim_time_and_no_clock(ros_env, client, tiny_policy_dir):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "use_sim_time:=true"):
+        first = client.wait_status(lambda s: True, "a status without /clock")
+        second = client.wait_status(lambda s: True, "a second status without /clock")
+        assert first.message == second.message == "waiting for goal"
+
+
+def test_empty_frame_id_is_refused_at_run_time(ros_env, client, tiny_policy_dir, reference):
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    def set_frame(value: str):
+        value_msg = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
+        request = SetParameters.Request(parameters=[ParameterMsg(name="frame_id", value=value_msg)])
+        return client.call(client.params_cli, request).results[0]
+
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
+        assert client.params_cli.wait_for_service(timeout_sec=WAIT)
+        refused = set_frame("")
+        assert not refused.successful and "frame_id must not be empty" in refused.reason
+        assert set_frame("odom").successful
+        client.prime(GOAL, observations(1, seed=13)[0], reference)
+        client.ping_obs(observations(1, seed=14)[0])
+        client.spin_until(lambda: bool(client.markers), "markers")
+        assert {m.header.frame_id for m in client.markers[-1].markers} == {"odom"}
+        assert all(m.lifetime.sec == 1 for m in client.markers[-1].markers)  # they expire if not renewed
+
+
+def _start_failure_args(env: dict[str, str], *args: str) -> tuple[int, list[str]]:
+    done = subprocess.run([str(NODE), *args], env=env, capture_output=True, text=True, timeout=120)
+    return done.returncode, [ln for ln in (done.stdout + done.stderr).splitlines() if ln.strip()]
+
+
+def test_malformed_ros_args_and_unknown_parameters_are_one_line_each(ros_env, tmp_path):
+    code, lines = _start_failure_args(ros_env, "--ros-args", "-p", "rate_hz")
+    assert code == 2 and not any("Traceback" in ln for ln in lines), lines
+    assert [ln for ln in lines if ln.startswith("policy_node: error:")] == [
+        "policy_node: error: failed to initialize rcl: Couldn't parse parameter override rule: '-p rate_hz'; "
+        "arguments are --ros-args -p NAME:=VALUE (see policy_node --help)"]
+    code, lines = _start_failure_args(ros_env, "--ros-args", "-p", "polcy_path:=/x")  # misspelt
+    assert code == 1 and len(lines) == 2, lines
+    assert "ignoring unknown parameter(s) polcy_path: policy_node --help lists its parameters" in lines[0]
+    assert "policy_path is required" in lines[1]
+    params = tmp_path / "empty_frame.yaml"
+    params.write_text('/**:\n  ros__parameters:\n    frame_id: ""\n    policy_path: /x\n')
+    code, lines = _start_failure_args(ros_env, "--ros-args", "--params-file", str(params))
+    assert code == 1 and len(lines) == 1 and "frame_id is empty" in lines[0], lines
+
+
+def test_help_prints_usage_and_starts_no_node(ros_env):
+    from coghp_ros.policy_node import PARAMETERS
+
+    done = subprocess.run([str(NODE), "--help"], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stderr == ""
+    assert done.stdout.startswith("usage: ros2 run coghp_ros policy_node")
+    for name in (*PARAMETERS, "coghp/observation", "coghp/action", "/diagnostics", "~/set_enabled"):
+        assert name in done.stdout
+
+
+def test_bad_xy_indices_stop_the_node_at_start(ros_env, tmp_path, tiny_policy_dir):
+    import json
+    import shutil
+
+    bad = tmp_path / "policy"
+    shutil.copytree(tiny_policy_dir, bad)
+    meta = json.loads((bad / "policy.json").read_text())
+    meta["xy_indices"] = [0, 2]  # goal_dim is 2
+    (bad / "policy.json").write_text(json.dumps(meta))
+    code, lines = _start_failure(ros_env, f"policy_path:={bad}")
+    assert code == 1 and len(lines) == 1 and "xy_indices" in lines[0], lines
+
+
+def test_sigterm_while_loading_the_policy_exits_cleanly(ros_env, tiny_policy_dir):
+    """SIGTERM as soon as torch is being mapped in, i.e. while autostart loads the policy."""
+    proc = subprocess.Popen([str(NODE), "--ros-args", "-p", f"policy_path:={tiny_policy_dir}"], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        maps = Path(f"/proc/{proc.pid}/maps")
+        end = time.monotonic() + WAIT
+        while "libtorch" not in maps.read_text():
+            assert time.monotonic() < end and proc.poll() is None, "the node never started loading torch"
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=WAIT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "loaded pointmaze" not in out, "the signal came after loading: this run shows nothing"
+    assert proc.returncode == 0 and "Traceback" not in out, out
+
+
+# --- in-process: callbacks driven directly ------------------------------------------------------
+
+@pytest.fixture
+def node(tiny_policy_dir, ros_env):
+    from rclpy.parameter import Parameter
+
+    from coghp_ros.policy_node import PolicyNode
+
+    context = Context()
+    rclpy.init(context=context)
+    n = PolicyNode(context=context, parameter_overrides=[Parameter("policy_path", value=str(tiny_policy_dir))])
+    assert n.start()
+    try:
+        yield n
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+class _Raising:
+    def __init__(self, meta, exc: Exception):
+        self.meta, self.exc = meta, exc
+
+    def act(self, *args, **kwargs):
+        raise self.exc
+
+
+def test_an_exception_in_a_callback_is_reported_and_the_message_dropped(node, capfd):
+    node._on_goal(Float32MultiArray(data=[20.0, 20.0]))
+    # A policy that breaks at inference (e.g. bounds that do not broadcast): no action, ERROR that stays.
+    node.controller.policy = _Raising(node.controller.meta, ValueError("operands could not be broadcast"))
+    node._on_observation(Float32MultiArray(data=[1.0, 2.0]))
+    for _ in range(2):  # the second report covers a period without input: still ERROR
+        status = node.diagnostic_status()
+        assert status.level == DiagnosticStatus.ERROR
+        assert "policy failed (ValueError: operands could not be broadcast)" in status.message
+    assert _values(status)["actions published"] == "0"
+    # Anything else that goes wrong inside a callback: reported, dropped, the node carries on.
+    node.controller.observe = lambda *a, **k: {}["boom"]
+    node._on_observation(Float32MultiArray(data=[1.0, 2.0]))
+    status = node.diagnostic_status()
+    assert status.level == DiagnosticStatus.ERROR
+    assert "internal error in _on_observation: KeyError: 'boom'; message dropped" in status.message
+    assert _values(status)["callback errors"] == "1"
+    err = capfd.readouterr().err
+    assert "rejected: policy failed (ValueError" in err and "internal error in _on_observation" in err
