@@ -123,8 +123,8 @@ def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path) -> 
         lines += [f"| all | {100 * success['overall']:.1f} % |", ""]
     else:
         lines += ["Not evaluated at this step yet.", ""]
-    lines += ["Evaluate it (OGBench's protocol):", "", "```", f"coghp eval {shlex.quote(str(out))} --episodes 50", "```", "",
-              "Made with:", "", "```"]
+    lines += ["Evaluate it (OGBench's protocol):", "", "```", f"coghp eval {shlex.quote(str(out))} --episodes 50",
+              "```", "", "Made with:", "", "```"]
     if prov.get("train_command"):
         lines.append(prov["train_command"])
     lines += [prov.get("export_command", ""), "```", ""]

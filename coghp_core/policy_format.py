@@ -135,7 +135,8 @@ def read_meta(path: str | Path) -> PolicyMeta:
     try:
         raw = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{meta_path} is not valid JSON ({getattr(exc, 'msg', exc)}); re-export the policy") from None
+        raise CheckpointError(f"{meta_path} is not valid JSON ({getattr(exc, 'msg', exc)}); "
+                              "re-export the policy") from None
     return meta_from_json(raw, str(meta_path))
 
 

@@ -198,7 +198,8 @@ class FiniteGuard:
         if self.eager:
             if not bool(finite):
                 self.bad_step = step
-                self.bad_key = next(k for k, v in info.items() if isinstance(v, torch.Tensor) and not bool(torch.isfinite(v).all()))
+                self.bad_key = next(k for k, v in info.items()
+                                    if isinstance(v, torch.Tensor) and not bool(torch.isfinite(v).all()))
         else:
             self.first_bad = torch.where(~finite & (self.first_bad < 0), step, self.first_bad)
 

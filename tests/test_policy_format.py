@@ -48,7 +48,7 @@ def setter(key, value):
 
 
 BAD_FIELDS = [
-    ("bounds longer than action_dim", setter("action_low", [-1.0, -1.0, -1.0]), "action_low has 3 values, action_dim is 2"),
+    ("bounds longer than action_dim", setter("action_low", [-1.0] * 3), "action_low has 3 values, action_dim is 2"),
     ("bounds shorter", setter("action_high", [1.0]), "action_high has 1 values"),
     ("bounds swapped", lambda m: m.update(action_low=[1.0, 1.0], action_high=[-1.0, -1.0]), "below action_high"),
     ("infinite bound", setter("action_high", [float("inf"), 1.0]), "action_high must be a list of finite numbers"),
