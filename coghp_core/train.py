@@ -58,7 +58,9 @@ class TrainSpec:
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
     tensorboard: bool = True  # TensorBoard event files in the run directory
 
-    def validate(self) -> "TrainSpec":
+    def check(self) -> "TrainSpec":
+        """The values' ranges and the device (not `validate`: a saved spec is read back without this,
+        so that resuming elsewhere reports the device, not a damaged file)."""
         for name, low in (("steps", 1), ("log_every", 1), ("ckpt_every", 1), ("eval_every", 0),
                           ("eval_episodes", 1), ("threads", 0)):
             value = getattr(self, name)
@@ -256,7 +258,7 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             own: TrainSpec = saved["spec"]
             spec = dataclasses.replace(own, steps=spec.steps or own.steps,
                                        threads=own.threads if spec.threads is None else spec.threads,
-                                       tensorboard=own.tensorboard and spec.tensorboard).validate()
+                                       tensorboard=own.tensorboard and spec.tensorboard).check()
             payload = load_checkpoint(run / CHECKPOINT_NAME)
             agent = build_agent(payload, spec.device)
             write_json(run / "config.json", dict(saved, spec=dataclasses.asdict(spec)))  # --steps etc. given now
@@ -268,7 +270,7 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
             return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
                          resumed=True)
-    spec = dataclasses.replace(spec.validate(), steps=spec.steps or DEFAULT_STEPS)
+    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS)
     cfg = make_config(spec)
     run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
     _refuse_existing(run, overwrite)  # before the dataset loads, so a mistake costs nothing

@@ -320,3 +320,14 @@ def test_a_second_run_lock_is_released_after_the_first_ends(tiny_pointmaze, tmp_
         with pytest.raises(RunError, match=f"pid {os.getpid()}"):
             with RunLock(run):
                 pass
+
+
+def test_resuming_a_cuda_run_without_cuda_names_the_device_not_a_damaged_file(tiny_pointmaze, tmp_path, capsys):
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
+    saved = json.loads((run / "config.json").read_text())
+    saved["spec"]["device"] = "cuda"
+    (run / "config.json").write_text(json.dumps(saved))
+    code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
+    assert code == 2 and "no CUDA GPU" in one_line(err) and "damaged" not in err
