@@ -157,21 +157,17 @@ def test_non_finite(nav_dir: Path) -> None:
     _expect_error(nav_dir, str(path), "'actions'", "2 non-finite")
 
 
-def test_a_finite_value_far_outside_the_env_is_caught(nav_dir: Path) -> None:
-    """One 1e30 passes the finiteness check but drives every loss to inf (issue 17)."""
-    path = nav_dir / f"{NAV}.npz"
-    observations = _arrays(path)["observations"]
-    observations[123, 1] = 1e30
-    _rewrite(path, observations=observations)
-    _expect_error(nav_dir, str(path), "'observations' holds 1e+30 at step 123", "far outside")
-
-
-def test_actions_outside_the_action_bounds_are_caught(nav_dir: Path) -> None:
-    path = nav_dir / f"{NAV}-val.npz"
-    actions = _arrays(path)["actions"]
-    actions[5, 0] = 3.0
-    _rewrite(path, actions=actions)
-    _expect_error(nav_dir, str(path), "'actions' holds 3 at step 5", "[-1, 1]")
+@pytest.mark.parametrize("split, key, value, fragment", [
+    ("", "observations", 1e30, "[-1e+06, 1e+06]"),  # one finite 1e30 would drive every loss to inf
+    ("-val", "actions", 3.0, "[-1, 1]"),  # the env's action bounds
+])
+def test_finite_values_far_outside_the_env_are_caught(nav_dir: Path, split: str, key: str, value: float,
+                                                      fragment: str) -> None:
+    path = nav_dir / f"{NAV}{split}.npz"
+    array = _arrays(path)[key]
+    array[123, 1] = value
+    _rewrite(path, **{key: array})
+    _expect_error(nav_dir, str(path), f"{key!r} holds {value:.6g} at step 123, far outside", fragment)
 
 
 def test_actions_of_another_size_than_the_envs_are_caught(nav_dir: Path) -> None:
