@@ -259,6 +259,9 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             spec = dataclasses.replace(own, steps=spec.steps or own.steps,
                                        threads=own.threads if spec.threads is None else spec.threads,
                                        tensorboard=own.tensorboard and spec.tensorboard).check()
+            if not (run / CHECKPOINT_NAME).exists():
+                raise RunError(f"{run} has no {CHECKPOINT_NAME} (it stopped before its first checkpoint, step "
+                               f"{own.ckpt_every}): start it again with the same command and --overwrite")
             payload = load_checkpoint(run / CHECKPOINT_NAME)
             agent = build_agent(payload, spec.device)
             write_json(run / "config.json", dict(saved, spec=dataclasses.asdict(spec)))  # --steps etc. given now
