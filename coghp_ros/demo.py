@@ -34,7 +34,7 @@ from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
 PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
 STOP_TIMEOUT_S = 15.0
-CAMERA_EVERY = 10  # steps between camera frames in the recording (0.3-0.6 s each to render on a 2-core CPU)
+CAMERA_EVERY = 25  # steps between camera frames in the recording (0.3-0.6 s each to render on a 2-core CPU)
 
 
 def policy_roots() -> list[Path]:
@@ -170,8 +170,8 @@ def _echo(stream, out: list[str]) -> None:
 def run(args: argparse.Namespace) -> int:
     env_name, policy_dir = choose(args.env_name, args.policy)
     if args.episodes < 1 or args.max_steps < 0 or args.camera_every < 0 or min(args.camera_size) < 1:
-        raise ConfigError("--episodes must be at least 1, --max-steps and --camera-every at least 0, "
-                          "--camera-size at least 1 1")
+        raise ConfigError("--episodes must be at least 1, --max-steps and --camera-every at least 0, and "
+                          "--camera-size W H at least 1 pixel each")
     rrd = args.rrd.expanduser().resolve()
     env = node_env(args.domain_id)
     print(f"demo: {env_name}, policy {policy_dir}, {args.episodes} episode(s) on each of the 5 evaluation "
