@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import re
 import shutil
 import subprocess
@@ -164,3 +165,18 @@ def test_shipped_policies_come_from_the_installed_share_directory(tmp_path):
 
 def test_source_checkout_reads_the_trees_policies():
     assert demo.shipped_policy(demo.DEFAULT_ENV) == REPO / "policies" / "pointmaze-medium-navigate"
+
+
+def test_shipped_policies_come_from_a_colcon_installs_share_directory(tmp_path):
+    colcon = Path(sys.executable).with_name("colcon")
+    subprocess.run([str(colcon), "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(REPO),
+                    "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
+                   cwd=tmp_path, check=True, capture_output=True, timeout=600,
+                   env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    site = next((tmp_path / "install" / "coghp_ros" / "lib").glob("python3*/site-packages"))
+    code = "from coghp_ros import demo; print(demo.__file__); print(demo.choose(None, None)[1])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True,
+                         env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(site)}).stdout.split()
+    assert Path(out[0]).is_relative_to(site)
+    assert out[1] == str(tmp_path / "install" / "coghp_ros" / "share" / "coghp_ros" / "policies"
+                         / "pointmaze-medium-navigate")
