@@ -57,8 +57,26 @@ class Evaluable:
     step: int  # training updates behind it
 
 
-def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0) -> Evaluable:
-    """A run directory, its checkpoint.pt, or a policy directory made by `coghp export`."""
+def check_policy_fits_env(meta, env_name: str) -> None:
+    """An exported policy's sizes and action bounds against the env it is about to drive."""
+    env = make_env(env_name)
+    try:
+        obs_shape, space = env.observation_space.shape, env.action_space
+    finally:
+        env.close()
+    fits = (obs_shape == (meta.obs_dim,) and space.shape == (meta.action_dim,)
+            and np.allclose(space.low, meta.action_low) and np.allclose(space.high, meta.action_high))
+    if not fits:
+        raise CheckpointError(f"the policy ({meta.obs_dim}-D observations, actions in [{min(meta.action_low)}, "
+                              f"{max(meta.action_high)}]^{meta.action_dim}) does not fit {env_name} "
+                              f"({obs_shape[0]}-D, [{space.low.min()}, {space.high.max()}]^{space.shape[0]}): "
+                              "pass the env it was trained for, or re-export it from its run")
+
+
+def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0,
+                   env_name: str | None = None) -> Evaluable:
+    """A run directory, its checkpoint.pt, or a policy directory made by `coghp export` (a policy is
+    checked against `env_name`, by default its own)."""
     if subgoal_noise < 0:
         raise ConfigError(f"--subgoal-noise must be at least 0, got {subgoal_noise}")
     if is_policy_dir(path) and subgoal_noise:
@@ -68,6 +86,7 @@ def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, su
 
         policy = Policy.load(path, num_threads=0)  # 0: leave the caller's --threads alone
         m = policy.meta
+        check_policy_fits_env(m, env_name or m.env_name)
         return Evaluable(policy_act_fn(policy, temperature, seed), m.env_name, m.agent, m.training_step)
     try:
         payload = load_checkpoint(path)
@@ -211,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
         check_json_target(Path(args.json_out))
     if args.threads:
         torch.set_num_threads(args.threads)
-    source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise)
+    source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise, args.env_name)
     env_name = args.env_name or source.env_name
     result = evaluate(source.act, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
                       temperature=args.temperature, batched=not args.unbatched)

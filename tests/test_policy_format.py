@@ -158,6 +158,15 @@ def test_eval_of_a_policy_directory_matches_eval_of_its_run(run_and_policy, tmp_
     assert a["tasks"] == b["tasks"] and a["step"] == b["step"] == 2 and a["env_steps"] == b["env_steps"]
 
 
+def test_eval_refuses_a_policy_whose_bounds_do_not_fit_its_env(run_and_policy, tmp_path, capsys):
+    bad = edited_copy(run_and_policy[1], tmp_path / "p", lambda m: m.update(action_low=[-2.0] * 2,
+                                                                          action_high=[2.0] * 2))
+    Policy.load(bad)  # a consistent policy.json on its own
+    assert cli(["eval", str(bad), "--episodes", "1", "--tasks", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "does not fit pointmaze-medium-navigate-v0" in err and "[-2.0, 2.0]^2" in err and "[-1.0, 1.0]^2" in err
+
+
 def test_eval_batched_policy_acts_like_the_runtime(run_and_policy):
     policy = Policy.load(run_and_policy[1])
     rng = np.random.default_rng(0)
