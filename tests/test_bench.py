@@ -276,3 +276,13 @@ def test_precision_suite_differs_only_in_precision_and_passes_it_to_train(tmp_pa
         # both precisions are evaluated on the same episodes: the same seed and count
         assert eval_cmd[eval_cmd.index("--seed") + 1] == "0"
         assert eval_cmd[eval_cmd.index("--episodes") + 1] == str(suite.eval_episodes)
+
+
+def test_tables_and_curve_bands_share_the_sample_std():
+    from coghp_core.bench.report import mean_std
+
+    mu, sd = mean_std([50.0, 60.0, 70.0])
+    assert (float(mu), float(sd)) == (60.0, 10.0)  # ddof = 1, as the tables say
+    mu, sd = mean_std([[0.0, 50.0], [20.0, 70.0]])  # curves: one row per seed
+    assert mu.tolist() == [10.0, 60.0] and sd.round(6).tolist() == [14.142136, 14.142136]
+    assert mean_std([0.4])[1] == 0.0

@@ -34,10 +34,12 @@ def collect(suite: Suite, out: Path) -> dict[tuple[str, str], list[tuple[int, di
     return table
 
 
-def mean_std(values: list[float]) -> tuple[float, float]:
-    """Mean and sample standard deviation (0 for a single seed)."""
+def mean_std(values) -> tuple[Any, Any]:
+    """Mean and sample standard deviation over seeds (axis 0; std 0 for a single seed): the numbers of
+    both the tables (one value per seed) and the curves' bands (one row per seed)."""
     arr = np.asarray(values, dtype=float)
-    return float(arr.mean()), float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
+    mean = arr.mean(axis=0)
+    return mean, arr.std(axis=0, ddof=1) if len(arr) > 1 else np.zeros_like(mean)
 
 
 def format_tables(suite: Suite, out: Path, command: str | None = None) -> tuple[str, str, str]:
@@ -125,8 +127,7 @@ def plot_curves(suite: Suite, out: Path) -> list[Path]:
             if not common:
                 continue
             ys = np.array([[dict(zip(c[0].tolist(), c[1].tolist()))[s] for s in common] for c in curves]) * 100
-            mu = ys.mean(0)
-            sd = ys.std(0, ddof=1) if len(ys) > 1 else np.zeros_like(mu)  # sample std, as the table's
+            mu, sd = mean_std(ys)
             (line,) = ax.plot(common, mu, "-o", ms=3, label=f"{m.label} (n={len(curves)})")
             ax.fill_between(common, np.clip(mu - sd, 0, 100), np.clip(mu + sd, 0, 100), color=line.get_color(),
                             alpha=0.2)
