@@ -4,18 +4,22 @@
   <name>coghp_ros</name>
   <version>0.1.0</version>
   <description>CoGHP (Chain-of-Goals Hierarchical Policy): offline goal-conditioned RL on OGBench data in PyTorch, served as a ROS 2 controller, with a MuJoCo simulation bridge.</description>
-  <maintainer email="coghp-ros@localhost">coghp_ros developers</maintainer>
+  <maintainer email="coghp-ros@example.com">coghp_ros developers</maintainer>
   <license>MIT</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>lifecycle_msgs</exec_depend>
+  <!-- /tf from sim_node; not on PyPI: without it sim_node publishes odometry only and says so -->
+  <exec_depend>tf2_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,6 +12,10 @@ def _requirements() -> list[str]:
     return [ln.strip() for ln in lines if ln.strip() and not ln.startswith("#")]
 
 
+def _files(folder: str, pattern: str) -> list[str]:
+    return [str(p.relative_to(HERE)) for p in sorted((HERE / folder).glob(pattern)) if p.is_file()]
+
+
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -19,14 +23,18 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
-        ("share/" + PACKAGE + "/config", [str(p.relative_to(HERE)) for p in sorted((HERE / "config").glob("*.yaml"))]),
+        ("share/" + PACKAGE + "/config", _files("config", "*.yaml")),
+        ("share/" + PACKAGE + "/launch", _files("launch", "*.launch.py")),
+        # Shipped policies, so an installed package runs without its source tree.
+        *((f"share/{PACKAGE}/{d.relative_to(HERE)}", _files(str(d.relative_to(HERE)), "*"))
+          for d in sorted((HERE / "policies").iterdir()) if d.is_dir()),
     ],
     package_data={"coghp_core": ["py.typed"]},
     install_requires=_requirements(),
     python_requires=">=3.11",
     zip_safe=True,
     maintainer="coghp_ros developers",
-    maintainer_email="coghp-ros@localhost",
+    maintainer_email="coghp-ros@example.com",
     description="CoGHP offline goal-conditioned RL (PyTorch) and its ROS 2 policy node and MuJoCo sim bridge",
     license="MIT",
     entry_points={

@@ -1,8 +1,10 @@
 # Parameters of `ros2 run coghp_ros policy_node` (see docs/ros.md for the topics and services).
 #   ros2 run coghp_ros policy_node --ros-args --params-file config/policy_node.yaml \
-#     -p policy_path:=/path/to/exported/policy
+#     -p policy_path:=/path/to/exported/policy [-r __ns:=/robot1]
 # Installed copy: $(ros2 pkg prefix coghp_ros)/share/coghp_ros/config/policy_node.yaml
-policy_node:
+# `/**` applies to the node under any name and namespace (a key `policy_node:` would not match
+# /robot1/policy_node). Give this file to policy_node only: other nodes would warn about its names.
+/**:
   ros__parameters:
     # Exported policy directory from `coghp export RUN --out DIR` (required; read-only).
     policy_path: ""
@@ -16,8 +18,11 @@ policy_node:
     # 0 = deterministic (Gaussian means); can be changed at run time.
     temperature: 0.0
     num_threads: 1
-    # Frame of the subgoal markers and of accepted goal_pose messages (an empty frame is accepted too).
+    # Frame of the subgoal markers and of accepted goal_pose messages (a goal_pose with an empty
+    # frame is taken to be in it); must not be empty.
     frame_id: map
+    # Safe stop: one zero action on deactivate, set_enabled false, reset and shutdown (after acting).
+    stop_action: true
     # Rerun logging of position, goal and subgoal chain: off | save | spawn | connect.
     rerun_mode: "off"
     # save: the .rrd file; connect: the viewer's gRPC URL (empty = the viewer's default).

@@ -1,13 +1,18 @@
 """`ros2 run coghp_ros sim_node`: an OGBench (MuJoCo) simulation behind ROS topics.
 
-Publishes `/coghp/observation`, `/coghp/goal` (latched, at each reset), `/sim/pose`, `/sim/success`,
-`/clock` (sim time) and episode results on `/diagnostics`; applies actions from `/coghp/action`;
-records `/coghp/subgoals` to Rerun; `~/reset` restarts the current episode.
+Publishes `coghp/observation`, `coghp/goal` (latched, at each reset), `sim/pose`, `sim/odom`,
+`sim/success`, `/tf` (map -> odom -> base_link, where tf2_msgs is installed), `/clock` (sim time) and
+episode results on `/diagnostics`; applies actions from `coghp/action`; records `coghp/subgoals` to
+Rerun; `~/reset` restarts the current episode. Relative names follow the node's namespace.
+Its own timers run on a steady clock, so it starts and watches with `use_sim_time` too.
 
 lockstep mode: one step per received action, one observation per step, so a run is deterministic
 given the seed and a deterministic policy. The episode's goal is published `goal_delay` seconds
 before its first observation so the policy holds the new goal before it acts, and the terminal
 observation is not published (an answer to it would land in the next episode).
+If no action comes within `action_timeout`, the goal and the pending observation are sent again
+(a restarted or re-activated policy missed them). A policy in timer mode with `use_sim_time` never
+acts here: the clock only moves when the simulation steps, so lockstep needs event mode.
 realtime mode: a wall-clock timer steps at the env's control rate with the newest action, or the
 zero action once the newest is older than `action_timeout`.
 
@@ -29,29 +34,46 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
+from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
 
 from coghp_core.errors import CoGHPError
+from coghp_ros import interfaces as io
+from coghp_ros.interfaces import GOAL_QOS, STREAM_QOS
 from coghp_ros.messages import STATE_DIM_LABEL, InvalidMessage, subgoals_from_msg, vector_to_msg
-from coghp_ros.params import descriptor
+from coghp_ros.params import descriptor, init_error, unknown_overrides, usage, wants_help
 from sim_bridge.chains import ChainMatcher, Match
 from sim_bridge.episodes import EpisodeResult, EpisodeSchedule, summary_line
+from sim_bridge.odometry import body_twist, odometry_msg, transforms
 from sim_bridge.sim import Simulation, StepResult
+
+try:  # on a ROS install; not on PyPI, so the pip-only venv has odometry but no /tf
+    from tf2_msgs.msg import TFMessage
+except ImportError:
+    TFMessage = None
 
 NODE_NAME = "sim_node"
 MODES = ("lockstep", "realtime")
 
-# Lockstep waits for every message: nothing may be dropped, and a burst must fit.
-STREAM_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        durability=DurabilityPolicy.VOLATILE)
-# The goal is latched: a policy that joins late still gets the current episode's goal.
-GOAL_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOPICS = (
+    ("pub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
+    ("pub", io.GOAL, "std_msgs/Float32MultiArray (transient-local)"),
+    ("pub", io.SIM_POSE, "geometry_msgs/PoseStamped"),
+    ("pub", io.SIM_ODOM, "nav_msgs/Odometry"),
+    ("pub", io.SIM_SUCCESS, "std_msgs/Bool"),
+    ("pub", io.TF, "tf2_msgs/TFMessage (where tf2_msgs is installed)"),
+    ("pub", io.CLOCK, "rosgraph_msgs/Clock"),
+    ("pub", io.DIAGNOSTICS, "diagnostic_msgs/DiagnosticArray"),
+    ("sub", io.ACTION, "std_msgs/Float32MultiArray"),
+    ("sub", io.SUBGOALS, "std_msgs/Float32MultiArray (with rrd_path)"),
+    ("srv", "~/reset", "std_srvs/Trigger"),
+)
 
 
 PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
@@ -89,12 +111,18 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
                                       int_range=(1, 2048))),
     "action_timeout": (0.5, descriptor(
         "realtime: seconds after which the newest action is stale and the zero action is applied; "
-        "lockstep: seconds of waiting for an action before a warning", ParameterType.PARAMETER_DOUBLE,
+        "lockstep: seconds of waiting for an action before the goal and observation are sent again "
+        "(keep it above the policy's slowest answer)", ParameterType.PARAMETER_DOUBLE,
         float_range=(0.001, 3600.0))),
     "goal_delay": (0.05, descriptor(
         "lockstep with publish_goal: seconds between an episode's goal and its first observation",
         ParameterType.PARAMETER_DOUBLE, float_range=(0.0, 10.0))),
-    "frame_id": ("map", descriptor("frame of /sim/pose", ParameterType.PARAMETER_STRING)),
+    "frame_id": ("map", descriptor("fixed frame: of sim/pose, and the parent of odom on /tf",
+                                   ParameterType.PARAMETER_STRING)),
+    "odom_frame_id": ("odom", descriptor("odometry frame (REP-105): sim/odom's frame; identical to frame_id "
+                                         "in simulation", ParameterType.PARAMETER_STRING)),
+    "base_frame_id": ("base_link", descriptor("the agent's body frame: sim/odom's child frame",
+                                              ParameterType.PARAMETER_STRING)),
 }
 
 
@@ -104,6 +132,12 @@ class SimNode(Node):
         for name, (default, desc) in PARAMETERS.items():
             self.declare_parameter(name, default, desc)
         p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        unknown = unknown_overrides(self, PARAMETERS)
+        if unknown:
+            self.get_logger().warning(f"ignoring unknown parameter(s) {', '.join(unknown)}: "
+                                      f"{NODE_NAME} --help lists its parameters")
+        if not all(p[k] for k in ("frame_id", "odom_frame_id", "base_frame_id")):
+            raise CoGHPError("frame_id, odom_frame_id and base_frame_id must not be empty")
         if p["mode"] not in MODES:
             raise CoGHPError(f"mode '{p['mode']}' is not one of: {', '.join(MODES)}")
         self.mode: str = p["mode"]
@@ -111,6 +145,9 @@ class SimNode(Node):
         self.action_timeout: float = p["action_timeout"]
         self.goal_delay: float = p["goal_delay"]
         self.frame_id: str = p["frame_id"]
+        self.odom_frame_id: str = p["odom_frame_id"]
+        self.base_frame_id: str = p["base_frame_id"]
+        self._last_pose: tuple[np.ndarray, np.ndarray] | None = None  # for odometry's finite differences
         self.camera_every: int = p["camera_every"] if p["rrd_path"] else 0
         camera = (p["camera_width"], p["camera_height"]) if self.camera_every else (0, 0)
         self.sim = Simulation(p["env"], max_steps=p["max_steps"], camera=camera)
@@ -135,21 +172,28 @@ class SimNode(Node):
         self._obs_timer = None
         self._obs_sent_at = 0.0
 
-        self.obs_pub = self.create_publisher(Float32MultiArray, "/coghp/observation", STREAM_QOS)
-        self.goal_pub = self.create_publisher(Float32MultiArray, "/coghp/goal", GOAL_QOS)
-        self.success_pub = self.create_publisher(Bool, "/sim/success", STREAM_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, "/sim/pose", STREAM_QOS)
-        self.clock_pub = self.create_publisher(Clock, "/clock", STREAM_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STREAM_QOS)
-        self.action_sub = self.create_subscription(Float32MultiArray, "/coghp/action", self._on_action, STREAM_QOS)
+        self.obs_pub = self.create_publisher(Float32MultiArray, io.OBSERVATION, STREAM_QOS)
+        self.goal_pub = self.create_publisher(Float32MultiArray, io.GOAL, GOAL_QOS)
+        self.success_pub = self.create_publisher(Bool, io.SIM_SUCCESS, STREAM_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, io.SIM_POSE, STREAM_QOS)
+        self.odom_pub = self.create_publisher(Odometry, io.SIM_ODOM, STREAM_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, io.TF, STREAM_QOS) if TFMessage else None
+        self.clock_pub = self.create_publisher(Clock, io.CLOCK, STREAM_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, io.DIAGNOSTICS, STREAM_QOS)
+        self.action_sub = self.create_subscription(Float32MultiArray, io.ACTION, self._on_action, STREAM_QOS)
         if self.recorder:  # the policy publishes its chains only while someone listens
-            self.create_subscription(Float32MultiArray, "/coghp/subgoals", self._on_subgoals, STREAM_QOS)
+            self.create_subscription(Float32MultiArray, io.SUBGOALS, self._on_subgoals, STREAM_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self._wait_timer = self.create_timer(0.05, self._on_wait_for_policy)
+        # Wall-clock timers on a steady clock: with use_sim_time the node clock follows /clock, which
+        # this node publishes only once it steps, so sim-time timers would never fire.
+        self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._wait_timer = self.create_timer(0.05, self._on_wait_for_policy, clock=self._steady)
         if self.mode == "realtime":
-            self.create_timer(self.sim.dt, self._on_realtime_tick)
+            self.create_timer(self.sim.dt, self._on_realtime_tick, clock=self._steady)
         else:
-            self.create_timer(max(self.action_timeout, 0.1), self._on_lockstep_watch)
+            self.create_timer(max(self.action_timeout / 2, 0.01), self._on_lockstep_watch, clock=self._steady)
+        if self.tf_pub is None:
+            self.get_logger().info("tf2_msgs is not installed: no /tf (sim/odom carries the same pose)")
         self.get_logger().info(
             f"{p['env']}: {self.mode} mode, dt {self.sim.dt:g} s, step limit {self.sim.max_episode_steps}, "
             f"action {self.sim.action_dim}, observation {self.sim.obs_dim}; waiting for a policy")
@@ -174,7 +218,7 @@ class SimNode(Node):
             self.goal_pub.publish(vector_to_msg(goal, "goal"))
         self._publish_state(success=False)
         if self.mode == "lockstep" and self.publish_goal and self.goal_delay > 0:
-            self._obs_timer = self.create_timer(self.goal_delay, self._send_first_observation)
+            self._obs_timer = self.create_timer(self.goal_delay, self._send_first_observation, clock=self._steady)
         else:
             self._send_observation()
 
@@ -239,10 +283,18 @@ class SimNode(Node):
         o = pose.pose.orientation
         o.x, o.y, o.z, o.w = (float(v) for v in quat)
         self.pose_pub.publish(pose)
+        now = (position, quat)
+        fresh = self.sim.episode_step == 0 or self._last_pose is None  # an episode starts at rest
+        twist = (np.zeros(3), np.zeros(3)) if fresh else body_twist(self._last_pose, now, self.sim.dt)
+        self._last_pose = now
+        self.odom_pub.publish(odometry_msg(stamp, now, twist, self.odom_frame_id, self.base_frame_id))
+        if self.tf_pub is not None:
+            self.tf_pub.publish(TFMessage(transforms=transforms(stamp, now, self.frame_id, self.odom_frame_id,
+                                                                self.base_frame_id)))
         self.success_pub.publish(Bool(data=bool(success)))
 
     def _publish_diagnostic(self, level: bytes, what: str, message: str, **values) -> None:
-        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: {what}", message=message,
+        status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: {what}", message=message,
                                   hardware_id=self.sim.env_name,
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
@@ -292,8 +344,12 @@ class SimNode(Node):
 
     def _on_lockstep_watch(self) -> None:
         if self._awaiting_action and time.monotonic() - self._obs_sent_at > self.action_timeout:
-            self.get_logger().warning(f"lockstep: waiting for an action for step {self.sim.episode_step + 1}",
-                                      throttle_duration_sec=5.0)
+            self.get_logger().warning(
+                f"lockstep: no action for step {self.sim.episode_step + 1} within {self.action_timeout:g} s; "
+                "sending the goal and the observation again", throttle_duration_sec=5.0)
+            if self.publish_goal:
+                self.goal_pub.publish(vector_to_msg(self.sim.goal, "goal"))
+            self._send_observation()
 
     def _on_subgoals(self, msg: Float32MultiArray, info: dict) -> None:
         if not self._started:
@@ -332,10 +388,13 @@ class SimNode(Node):
 def main(args: list[str] | None = None) -> int:
     # Headless: MuJoCo's GLFW probe and gymnasium's float32 casts warn on every start; neither matters here.
     warnings.filterwarnings("ignore", module=r"glfw|gymnasium(\..*)?")
+    if wants_help(sys.argv if args is None else args):
+        print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
+        return 0
     try:
         rclpy.init(args=args)
     except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+        print(init_error(NODE_NAME, exc), file=sys.stderr)
         return 2
     node: SimNode | None = None
     code = 0

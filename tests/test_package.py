@@ -1,22 +1,39 @@
-"""The ROS 2 package: package.xml metadata, and a real `colcon build` that installs every node."""
+"""The ROS 2 package: a manifest colcon accepts, a `colcon build` that `ros2 run` can find (ament
+index) and run under a namespace with the installed params file, the launch file and YAML files."""
+import ast
 import os
+import re
 import subprocess
 import sys
-import xml.etree.ElementTree as ET
+import time
 from pathlib import Path
+
+import pytest
+import yaml
+from catkin_pkg.package import parse_package
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ("policy_node", "sim_node")
+# Imported ROS interface packages that are not messages of their own (rclpy is the client library).
+ROS_IMPORT = re.compile(r"^\s*(?:from|import) (\w+)\.(?:msg|srv|action)\b", re.M)
 
 
-def test_package_xml_is_format_3_ament_python_with_real_exec_depends():
-    root = ET.parse(REPO / "package.xml").getroot()
-    assert root.get("format") == "3"
-    assert root.findtext("name") == "coghp_ros"
-    assert root.find("export/build_type").text == "ament_python"
-    deps = {e.text for e in root.findall("exec_depend")}
-    assert {"rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "visualization_msgs", "diagnostic_msgs",
-            "std_srvs"} <= deps
+def _ros_imports() -> set[str]:
+    found = set()
+    for folder in ("coghp_ros", "sim_bridge"):
+        for path in (REPO / folder).glob("*.py"):
+            found |= set(ROS_IMPORT.findall(path.read_text()))
+    return found
+
+
+def test_manifest_parses_with_catkin_pkg_and_declares_exactly_what_the_nodes_import():
+    pkg = parse_package(REPO)  # what colcon does: an invalid manifest (e.g. an @localhost email) raises here
+    assert (pkg.name, pkg.package_format) == ("coghp_ros", 3)
+    assert pkg.get_build_type() == "ament_python"
+    deps = {d.name for d in pkg.exec_depends}
+    imported = _ros_imports() | {"rclpy"}
+    assert imported <= deps, f"used but not declared: {sorted(imported - deps)}"
+    assert deps - imported == set(), f"declared but unused: {sorted(deps - imported)}"
 
 
 def test_requirements_pin_torch_exactly():
@@ -27,23 +44,116 @@ def test_requirements_pin_torch_exactly():
     assert all("==" in r for r in pinned), "every runtime dependency is pinned"
 
 
-def test_colcon_build_installs_every_executable(tmp_path):
+def _parameters(node: str) -> set[str]:
+    if node == "policy_node":
+        from coghp_ros.policy_node import PARAMETERS
+    else:
+        from sim_bridge.sim_node import PARAMETERS
+    return set(PARAMETERS) | {"use_sim_time"}
+
+
+@pytest.mark.parametrize("node", NODES)
+def test_params_files_apply_under_any_namespace_and_name_real_parameters(node):
+    data = yaml.safe_load((REPO / "config" / f"{node}.yaml").read_text())
+    assert list(data) == ["/**"]  # a `policy_node:` key would not match /robot1/policy_node
+    params = data["/**"]["ros__parameters"]
+    assert set(params) <= _parameters(node), set(params) - _parameters(node)
+
+
+def _call_name(call: ast.Call) -> str:
+    return call.func.id if isinstance(call.func, ast.Name) else getattr(call.func, "attr", "")
+
+
+def _literal_args(call: ast.Call) -> list[str]:
+    return [a.value for a in call.args if isinstance(a, ast.Constant)]
+
+
+def test_launch_file_names_real_executables_nodes_parameters_and_arguments():
+    """Parsed, not run (launch_ros is not on PyPI): what it uses must exist."""
+    tree = ast.parse((REPO / "launch" / "closed_loop.launch.py").read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    declared = {_literal_args(c)[0] for c in calls if _call_name(c) == "DeclareLaunchArgument"}
+    used = {_literal_args(c)[0] for c in calls if _call_name(c) == "LaunchConfiguration"}
+    assert used == declared, (used ^ declared)
+    scripts = re.findall(r'"(\w+) = [\w.]+:main"', (REPO / "setup.py").read_text())
+    nodes = [c for c in calls if _call_name(c) == "Node"]
+    assert len(nodes) == 2
+    for call in nodes:
+        kw = {k.arg: k.value for k in call.keywords}
+        executable, name = kw["executable"].value, kw["name"].value
+        assert kw["package"].value == "coghp_ros" and executable in scripts and name == executable
+        keys = {k.value for d in ast.walk(kw["parameters"]) if isinstance(d, ast.Dict) for k in d.keys}
+        assert keys and keys <= _parameters(executable), keys - _parameters(executable)
+    # Every installed file it points at exists in the source tree (and so in share/coghp_ros).
+    for call in calls:
+        if _call_name(call) == "join" and len(call.args) == 3 and isinstance(call.args[0], ast.Name):
+            assert (REPO / _literal_args(call)[0] / _literal_args(call)[1]).exists(), ast.unparse(call)
+
+
+def test_colcon_build_installs_a_package_ros2_run_finds_and_runs_under_a_namespace(tmp_path, ros_env):
     colcon = Path(sys.executable).parent / "colcon"
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([str(colcon), "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(REPO),
                            "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
-                          cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600)
+                          cwd=tmp_path, capture_output=True, text=True, env=ros_env, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    lib = tmp_path / "install" / "coghp_ros" / "lib" / "coghp_ros"
+    assert "Invalid email" not in proc.stderr
+    # What `ros2 run coghp_ros X` does: source the overlay, look the package up in the ament index,
+    # run lib/coghp_ros/X.
+    probe = ("from ament_index_python.packages import get_package_prefix, get_package_share_directory as s; "
+             "print(get_package_prefix('coghp_ros')); print(s('coghp_ros'))")
+    found = subprocess.run(["bash", "-c", f'. "{tmp_path}/install/setup.bash" && "{sys.executable}" -c "{probe}" '
+                            '&& echo "$PYTHONPATH"'],
+                           capture_output=True, text=True, env=ros_env, timeout=120)
+    assert found.returncode == 0, found.stderr
+    prefix, share, pythonpath = found.stdout.split()
+    assert Path(prefix) == tmp_path / "install" / "coghp_ros"
+    share = Path(share)
     for name in (*NODES, "coghp"):
-        exe = lib / name
+        exe = Path(prefix) / "lib" / "coghp_ros" / name
         assert exe.exists() and os.access(exe, os.X_OK), f"{exe} missing"
-    share = tmp_path / "install" / "coghp_ros" / "share"
-    assert (share / "coghp_ros" / "package.xml").exists()
-    assert (share / "ament_index" / "resource_index" / "packages" / "coghp_ros").exists()
-    assert (share / "coghp_ros" / "config" / "policy_node.yaml").exists()
-    # What `ros2 run coghp_ros coghp` would execute, with the overlay's site-packages first.
-    site = next((tmp_path / "install" / "coghp_ros" / "lib").glob("python3*/site-packages"))
-    run = subprocess.run([str(lib / "coghp"), "--help"], capture_output=True, text=True, timeout=120,
-                         env=dict(env, PYTHONPATH=str(site)))
+    for rel in ("package.xml", "config/policy_node.yaml", "config/sim_node.yaml", "launch/closed_loop.launch.py",
+                "policies/pointmaze-medium-navigate/policy.json",
+                "policies/pointmaze-medium-navigate/weights.safetensors"):
+        assert (share / rel).is_file(), rel
+    env = dict(ros_env, PYTHONPATH=pythonpath)
+    run = subprocess.run([str(Path(prefix) / "lib" / "coghp_ros" / "coghp"), "--help"], capture_output=True,
+                         text=True, timeout=120, env=env)
     assert run.returncode == 0 and "datagen" in run.stdout
+
+    # The installed node, in a namespace, with the installed params file and the installed policy.
+    policy = share / "policies" / "pointmaze-medium-navigate"
+    node = subprocess.Popen([str(Path(prefix) / "lib" / "coghp_ros" / "policy_node"), "--ros-args",
+                             "-r", "__ns:=/robot1", "--params-file", str(share / "config" / "policy_node.yaml"),
+                             "-p", f"policy_path:={policy}"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        status = _first_status(node, "/robot1/policy_node: policy")
+    finally:
+        node.terminate()
+        out = node.communicate(timeout=60)[0]
+    assert status is not None, out
+    assert (status.message, status.hardware_id) == ("waiting for goal", str(policy))
+    assert node.returncode == 0 and "Traceback" not in out
+
+
+def _first_status(proc: subprocess.Popen, name: str, timeout: float = 60.0):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        client = rclpy.create_node("package_probe", context=context)
+        got = []
+        client.create_subscription(DiagnosticArray, "/diagnostics",
+                                   lambda m: got.extend(s for s in m.status if s.name == name), 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(client)
+        end = time.monotonic() + timeout
+        while not got and time.monotonic() < end and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.1)
+        return got[0] if got else None
+    finally:
+        rclpy.shutdown(context=context)

@@ -13,6 +13,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -60,7 +61,7 @@ def reference_episode(task: int) -> tuple[np.ndarray, list, list[np.ndarray], bo
 class Client:
     """The policy side: publishes actions (and subgoal chains), records what the sim publishes."""
 
-    def __init__(self, actions: list | None = None, subgoals: bool = False) -> None:
+    def __init__(self, actions: list | None = None, subgoals: bool = False, ns: str = "") -> None:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = Node("test_client", context=self.ctx)
@@ -74,14 +75,16 @@ class Client:
         self.success: list[bool] = []
         self.clock: list[int] = []
         self.diag: list[DiagnosticStatus] = []
+        self.odom: list[Odometry] = []
         n = self.node
-        self.action_pub = n.create_publisher(Float32MultiArray, "/coghp/action", RELIABLE)
-        self.subgoal_pub = n.create_publisher(Float32MultiArray, "/coghp/subgoals", RELIABLE)
-        n.create_subscription(Float32MultiArray, "/coghp/observation", self._on_obs, RELIABLE)
-        n.create_subscription(Float32MultiArray, "/coghp/goal", lambda m: self.goals.append(np.array(m.data)),
+        self.action_pub = n.create_publisher(Float32MultiArray, f"{ns}/coghp/action", RELIABLE)
+        self.subgoal_pub = n.create_publisher(Float32MultiArray, f"{ns}/coghp/subgoals", RELIABLE)
+        n.create_subscription(Float32MultiArray, f"{ns}/coghp/observation", self._on_obs, RELIABLE)
+        n.create_subscription(Float32MultiArray, f"{ns}/coghp/goal", lambda m: self.goals.append(np.array(m.data)),
                               LATCHED)
-        n.create_subscription(PoseStamped, "/sim/pose", self.poses.append, RELIABLE)
-        n.create_subscription(Bool, "/sim/success", lambda m: self.success.append(m.data), RELIABLE)
+        n.create_subscription(PoseStamped, f"{ns}/sim/pose", self.poses.append, RELIABLE)
+        n.create_subscription(Odometry, f"{ns}/sim/odom", self.odom.append, RELIABLE)
+        n.create_subscription(Bool, f"{ns}/sim/success", lambda m: self.success.append(m.data), RELIABLE)
         n.create_subscription(Clock, "/clock", lambda m: self.clock.append(m.clock.sec * 10**9 + m.clock.nanosec),
                               RELIABLE)
         n.create_subscription(DiagnosticArray, "/diagnostics", lambda m: self.diag.extend(m.status), RELIABLE)
@@ -111,8 +114,8 @@ class Client:
         rclpy.shutdown(context=self.ctx)
 
 
-def start_sim(ros_env: dict, **params) -> subprocess.Popen:
-    args = [SIM_NODE, "--ros-args", "-p", f"env:={ENV}", "-p", f"seed:={SEED}"]
+def start_sim(ros_env: dict, *ros_args: str, **params) -> subprocess.Popen:
+    args = [SIM_NODE, "--ros-args", *ros_args, "-p", f"env:={ENV}", "-p", f"seed:={SEED}"]
     for k, v in params.items():
         args += ["-p", f"{k}:={v}"]
     return subprocess.Popen(args, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -172,7 +175,7 @@ def test_lockstep_episode_matches_the_plain_simulation(ros_env, procs, tmp_path)
     assert len(errors) == 2
     assert "step 3" in errors[0].message and "NaN" in errors[0].message
     assert "step 5" in errors[1].message and "3 values, expected 2" in errors[1].message
-    (episode,) = [d for d in client.diag if d.name == "sim_node: episode"]
+    (episode,) = [d for d in client.diag if d.name == "/sim_node: episode"]
     assert episode.level == DiagnosticStatus.OK
     assert {kv.key: kv.value for kv in episode.values}["steps"] == str(steps)
     assert f"episode 1/1 task 1: success after {steps} steps" in out
@@ -189,7 +192,7 @@ def test_reset_service_restarts_the_episode_and_sigint_exits_cleanly(ros_env, pr
     first, goal = Simulation(ENV).reset(1, seed=episode_seed(SEED, 1, 0))
     client = Client([[1.0, 0.0]] * 2)
     try:
-        proc = start_sim(ros_env, task_id=1, episodes=0)
+        proc = start_sim(ros_env, task_id=1, episodes=0, action_timeout=3600.0)  # no re-sent observations here
         procs.append(proc)
         client.spin_until(lambda: len(client.obs) >= 3, proc)  # reset obs + two steps; no third action
         np.testing.assert_array_equal(client.obs[0], first)
@@ -375,3 +378,77 @@ def test_demo_ctrl_c_stops_both_nodes_and_keeps_the_recording(ros_env, tiny_poli
     assert _processes_mentioning(f"policy_path:={tiny_policy}") == []
     rows = rrd_rows(rrd)
     assert rows[("/world/agent", "Points3D")] > 0 and rows[("/world/scene", "Boxes3D")] == 1
+
+
+def test_lockstep_sends_goal_and_observation_again_until_answered(ros_env, procs):
+    """A policy that missed the observation (restarted, re-activated) gets it again after action_timeout."""
+    first, goal = Simulation(ENV).reset(1, seed=episode_seed(SEED, 1, 0))
+    client = Client(actions=None)  # answers nothing by itself
+    try:
+        proc = start_sim(ros_env, task_id=1, episodes=1, max_steps=2, action_timeout=0.2)
+        procs.append(proc)
+        client.spin_until(lambda: len(client.obs) >= 3 and len(client.goals) >= 3, proc)
+        assert len(client.obs) >= 3 and len(client.goals) >= 3
+        assert all(np.array_equal(o, first) for o in client.obs) and all(np.array_equal(g, goal) for g in client.goals)
+        client.actions = [[1.0, 0.0]] * 2
+        client.action_pub.publish(Float32MultiArray(data=[1.0, 0.0]))  # the answer, at last
+        client.spin_until(lambda: any(not np.array_equal(o, first) for o in client.obs), proc)
+        assert any(not np.array_equal(o, first) for o in client.obs)  # the episode moved on
+    finally:
+        client.close()
+
+
+def test_use_sim_time_starts_and_steps(ros_env, procs):
+    """Its timers run on a steady clock: with use_sim_time it still starts (it publishes /clock itself)."""
+    client = Client([[0.5, 0.5]] * 3)
+    try:
+        proc = start_sim(ros_env, task_id=1, episodes=1, max_steps=3, use_sim_time="true")
+        procs.append(proc)
+        client.spin_until(lambda: proc.poll() is not None, proc)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0, err
+    assert "episode 1/1 task 1: failure after 3 steps" in out
+    assert len(client.obs) == 3 and client.clock == [i * 100_000_000 for i in range(4)]
+
+
+def test_namespace_and_odometry(ros_env, procs):
+    client = Client([[1.0, -0.5]] * 3, ns="/robot1")
+    try:
+        proc = start_sim(ros_env, "-r", "__ns:=/robot1", task_id=1, episodes=1, max_steps=3)
+        procs.append(proc)
+        client.spin_until(lambda: proc.poll() is not None, proc)
+        proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0 and len(client.obs) == 3
+    assert len(client.odom) == len(client.poses) == 4  # at the reset and after every step
+    assert [d.name for d in client.diag] == ["/robot1/sim_node: episode"]
+    dt = 0.1
+    for k, (odom, pose) in enumerate(zip(client.odom, client.poses)):
+        assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
+        assert odom.header.stamp == pose.header.stamp
+        assert odom.pose.pose == pose.pose  # the simulation's pose is exact: odom == map here
+        p = pose.pose.position
+        if k == 0:
+            want = (0.0, 0.0)  # an episode starts at rest
+        else:
+            q = client.poses[k - 1].pose.position
+            want = ((p.x - q.x) / dt, (p.y - q.y) / dt)  # m/s; pointmaze never turns, so body = world axes
+        v = odom.twist.twist.linear
+        np.testing.assert_allclose([v.x, v.y, v.z], [*want, 0.0], atol=1e-9)
+    assert client.odom[-1].twist.twist.linear.x > 0 > client.odom[-1].twist.twist.linear.y  # (1, -0.5) pushes
+
+
+def test_help_and_unknown_parameters(ros_env):
+    from sim_bridge.sim_node import PARAMETERS
+
+    done = subprocess.run([SIM_NODE, "--help"], env=ros_env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.startswith("usage: ros2 run coghp_ros sim_node")
+    assert all(name in done.stdout for name in (*PARAMETERS, "sim/odom", "coghp/observation", "/clock"))
+    done = subprocess.run([SIM_NODE, "--ros-args", "-p", "episode:=1", "-p", "mode:=bogus"], env=ros_env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert "ignoring unknown parameter(s) episode: sim_node --help lists its parameters" in done.stderr
+    assert "sim_node: error: mode 'bogus' is not one of: lockstep, realtime" in done.stderr
