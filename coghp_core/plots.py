@@ -117,7 +117,6 @@ def plot_curves(run: Path, out: Path) -> Path:
 
 def curves_figure(run: Path):
     """The figure of RUN/metrics.csv (and RUN/eval.csv): one panel per logged quantity."""
-    plt = _pyplot()
     m = _read_csv(run / "metrics.csv")
     info = _run_info(run)
     agent = info.get("agent", "")
@@ -129,7 +128,7 @@ def curves_figure(run: Path):
     n = len(keys) + (1 if ev else 0)
     cols = 3
     rows = max(1, (n + cols - 1) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.3 * rows), squeeze=False)
+    fig, axes = _pyplot().subplots(rows, cols, figsize=(4.6 * cols, 3.3 * rows), squeeze=False)
     for ax, key in zip(axes.flat, keys):
         title, ylabel = PANELS.get(key, (key, key.split("/")[-1]))
         ax.plot(m["step"], m[key], lw=1)
@@ -177,7 +176,6 @@ def plot_expert_curves(run: Path, out: Path) -> Path:
 
 def expert_figure(run: Path):
     """A `coghp expert train` run: return, speed along the command, fall rate, temperature, entropy, critic loss."""
-    plt = _pyplot()
     m = _read_csv(run / "metrics.csv")
     final = _expert_final_eval(run)
     last = int(np.nanmax(m["step"])) if "step" in m and len(m["step"]) else 0
@@ -186,7 +184,7 @@ def expert_figure(run: Path):
               ("eval_fall_rate", "evaluation falls", "episodes that fell (%)"),
               ("alpha", "SAC temperature α", "α"), ("entropy", "policy entropy", "entropy (nats)"),
               ("critic_loss", "critic loss", "loss")]
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), squeeze=False)
+    fig, axes = _pyplot().subplots(2, 3, figsize=(13, 6.5), squeeze=False)
     for ax, (key, title, ylabel) in zip(axes.flat, panels):
         scale = 100.0 if key == "eval_fall_rate" else 1.0
         ok = np.isfinite(m[key]) if key in m else np.zeros(0, dtype=bool)
