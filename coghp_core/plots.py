@@ -42,7 +42,7 @@ SKIPPED = {"step", "train_time", "updates_per_s"}
 # Losses -E[min(exp(alpha A), 100) log pi] whose weights grow as the value function sharpens.
 AWR_LOSSES = {"subgoal/loss", "action/loss", "high_actor/loss", "low_actor/loss"}
 AWR_ACTOR_AGENTS = ("gcivl",)  # their "actor/loss" is AWR too (gciql, qrl, crl: DDPG+BC; gcbc: BC)
-AWR_NOTE = "AWR: weights exp(αA) grow as V sharpens,\nso this loss rises by design"
+AWR_NOTE = "AWR: the weights exp(αA) grow as V sharpens, so this loss rises by design"
 LOG_SCALE_SPAN = 100.0  # a positive curve whose max/min reaches this is drawn on a log axis
 TASK_STYLES = [("tab:blue", "o", "-"), ("tab:orange", "s", "--"), ("tab:green", "^", "-."),
                ("tab:red", "D", ":"), ("tab:purple", "v", "-")]
@@ -137,8 +137,9 @@ def curves_figure(run: Path):
         if wants_log_scale(m[key]):
             ax.set_yscale("log")
             ax.set_title(f"{title} (log scale)", fontsize=9)
-        if key in awr:
-            ax.text(0.02, 0.97, AWR_NOTE, transform=ax.transAxes, fontsize=6.5, va="top", color="0.3")
+        if key in awr:  # one line between the title and the axes, clear of the curve
+            ax.set_title(ax.get_title(), fontsize=9, pad=13)
+            ax.text(0.5, 1.015, AWR_NOTE, transform=ax.transAxes, fontsize=6.5, ha="center", va="bottom", color="0.3")
         _steps_axis(ax, "gradient step")
     if ev:
         ax = axes.flat[len(keys)]
