@@ -690,3 +690,34 @@ def test_an_exception_in_a_callback_is_reported_and_the_message_dropped(node, ca
     assert _values(status)["callback errors"] == "1"
     err = capfd.readouterr().err
     assert "rejected: policy failed (ValueError" in err and "internal error in _on_observation" in err
+
+
+def test_observation_queue_is_small(node):
+    """A backlog the node could not take is not answered: only the newest few are kept, which also
+    bounds the memory a flood of huge messages can pin (depth x message size)."""
+    from rclpy.executors import SingleThreadedExecutor as Executor
+
+    from coghp_ros.interfaces import OBSERVATION_DEPTH
+
+    sender = rclpy.create_node("backlog_sender", context=node.context)
+    try:
+        pub = sender.create_publisher(Float32MultiArray, "/coghp/observation", OBSERVATION_QOS)
+        end = time.monotonic() + WAIT
+        while not pub.get_subscription_count():
+            assert time.monotonic() < end, "discovery"
+            time.sleep(0.05)
+        backlog = observations(30, seed=31)
+        for obs in backlog:  # while the node is not spinning: a stalled controller
+            pub.publish(vec_msg(obs))
+        executor = Executor(context=node.context)
+        executor.add_node(node)
+        end = time.monotonic() + 2.0  # a bound on the wait, not a measurement: stops once the queue is drained
+        while time.monotonic() < end and not np.array_equal(node.controller.observation, backlog[-1]):
+            executor.spin_once(timeout_sec=0.05)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.01)
+        executor.remove_node(node)
+        assert 1 <= node.controller.observations <= OBSERVATION_DEPTH <= 5  # of 30 sent
+        np.testing.assert_array_equal(node.controller.observation, backlog[-1])
+    finally:
+        sender.destroy_node()
