@@ -1,14 +1,21 @@
-"""Policy node latency: observation -> action round trip, and the highest sustained event-mode rate.
+"""Policy node latency: observation -> action round trips, alone and under sustained load.
 
-Starts the installed `policy_node` as its own process (loopback-only DDS, a private domain id),
-then from this process (a plain rclpy client):
-  1. ping-pong: publish one observation, wait for its action, repeat; report p50 / p99 / max;
-  2. sustained: publish observations at a fixed rate for a few seconds and count the actions; the
-     highest rate at which every observation got its action (none dropped) is reported.
+Starts the installed `policy_node` as its own process (loopback-only DDS, a private domain id) and
+drives it from this process (rclpy, EventsExecutor). Every reply is matched to the observation it
+answers: the policy is deterministic, so each of the distinct test observations has a known action
+(computed here with `Policy.act` beforehand), and a reply is identified by its bytes.
+
+  1. ping-pong: one observation, wait for its action, repeat; p50 / p99 / max;
+  2. sustained: observations at a fixed rate for a few seconds; how many were answered, and the
+     latency percentiles of the answers measured during that run; rates rise until one drops.
+
+Both run twice: without visualisation subscribers, and with an RViz-like subscriber on the
+subgoals and the markers (which makes the node decode and publish the chain).
 
     .venv/bin/python benchmarks/policy_node_latency.py --policy POLICY_DIR [--out results.md]
 
-Targets on the project's 2-core machine: p50 <= 1 ms, p99 <= 3 ms, >= 500 actions/s sustained.
+Targets (issue 16, on a quiet machine): p50 <= 1.5 ms and p99 <= 2.5 ms with the visualisation
+subscriber, >= 500 actions/s sustained with percentiles from the sustained run.
 """
 from __future__ import annotations
 
@@ -26,84 +33,161 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
+from visualization_msgs.msg import MarkerArray
 
-from coghp_ros.policy_node import GOAL_QOS, STREAM_QOS
+from coghp_ros import interfaces as io
 
-RATES = (100, 200, 300, 400, 500, 600, 800, 1000, 1250, 1500, 2000, 2500, 3000)
+RATES = (200, 300, 400, 500, 600, 800, 1000, 1250, 1500, 2000)
+STATUS = "policy_node: policy"
 
 
 class Client(Node):
-    def __init__(self) -> None:
+    """Sends observations by index and timestamps the matched reply of each."""
+
+    def __init__(self, known: dict[bytes, int]) -> None:
         super().__init__("policy_node_latency_client")
-        self.actions = 0
+        self.known = known
+        self.sent: dict[int, float] = {}
+        self.latency: dict[int, float] = {}
+        self.unmatched = 0
         self.diagnostics: DiagnosticArray | None = None
-        self.obs_pub = self.create_publisher(Float32MultiArray, "/coghp/observation", STREAM_QOS)
-        self.goal_pub = self.create_publisher(Float32MultiArray, "/coghp/goal", GOAL_QOS)
-        self.action_sub = self.create_subscription(Float32MultiArray, "/coghp/action", self._on_action, STREAM_QOS)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.obs_pub = self.create_publisher(Float32MultiArray, io.OBSERVATION, io.OBSERVATION_QOS)
+        self.goal_pub = self.create_publisher(Float32MultiArray, io.GOAL, io.GOAL_QOS)
+        self.action_sub = self.create_subscription(Float32MultiArray, io.ACTION, self._on_action, io.STREAM_QOS)
+        self.create_subscription(DiagnosticArray, io.DIAGNOSTICS, self._on_diagnostics, 10)
 
     def _on_action(self, msg: Float32MultiArray) -> None:
-        self.actions += 1
+        now = time.perf_counter()
+        i = self.known.get(np.asarray(msg.data, np.float32).tobytes())
+        if i is None or i not in self.sent or i in self.latency:
+            self.unmatched += 1
+            return
+        self.latency[i] = now - self.sent[i]
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        if msg.status and msg.status[0].name == "policy_node: policy":
+        if msg.status and msg.status[0].name.endswith(STATUS):  # "/policy_node: policy" (older nodes: no "/")
             self.diagnostics = msg
 
-    def spin_until(self, cond, timeout: float, executor) -> bool:
-        end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
-                return False
-            executor.spin_once(timeout_sec=0.01)
-        return True
+    def send(self, i: int, msg: Float32MultiArray) -> None:
+        self.latency.pop(i, None)
+        self.sent[i] = time.perf_counter()
+        self.obs_pub.publish(msg)
 
     def values(self) -> dict[str, str]:
         return {kv.key: kv.value for kv in self.diagnostics.status[0].values}
 
-    def expected_lengths(self) -> tuple[int, int]:
-        values = self.values()
-        return int(values["expected observation length"]), int(values["expected goal length"])
+
+class Viewer(Node):
+    """What RViz does: subscribe to the subgoals and the markers (and deserialise them)."""
+
+    def __init__(self) -> None:
+        super().__init__("policy_node_latency_viewer")
+        self.messages = 0
+        self.create_subscription(Float32MultiArray, io.SUBGOALS, self._count, io.STREAM_QOS)
+        self.create_subscription(MarkerArray, io.MARKERS, self._count, 10)
+
+    def _count(self, msg) -> None:
+        self.messages += 1
+
+
+def spin_until(executor, cond, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        executor.spin_once(timeout_sec=0.005)
+    return True
 
 
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far (Linux /proc), robust to other load on the machine."""
+    """User + system CPU time of a process so far (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _msg(vec: np.ndarray) -> Float32MultiArray:
-    return Float32MultiArray(data=vec.astype(np.float32).tolist())
+def round_trips(client: Client, executor, msgs: list[Float32MultiArray], n: int) -> np.ndarray:
+    out = []
+    for k in range(n):
+        i = k % len(msgs)
+        client.send(i, msgs[i])
+        if not spin_until(executor, lambda: i in client.latency, 5.0):
+            raise SystemExit(f"no answer to observation {i} within 5 s")
+        out.append(client.latency[i])
+    return np.asarray(out) * 1e3
 
 
-def round_trips(client: Client, executor, observations: list[Float32MultiArray]) -> np.ndarray:
-    times = []
-    for obs in observations:
-        before = client.actions
-        start = time.perf_counter()
-        client.obs_pub.publish(obs)
-        while client.actions == before:
-            executor.spin_once(timeout_sec=0.1)
-        times.append(time.perf_counter() - start)
-    return np.asarray(times) * 1e3
-
-
-def sustained(client: Client, executor, observations: list[Float32MultiArray], rate: float,
-              seconds: float) -> tuple[int, int, float]:
-    """(sent, answered, achieved send rate) for `seconds` of observations at `rate` per second."""
-    n = int(rate * seconds)
-    before = client.actions
+def sustained(client: Client, executor, msgs: list[Float32MultiArray], rate: float, seconds: float):
+    """(sent, answered, achieved send rate, latencies in ms of the answers) for `seconds` at `rate`."""
+    n = min(int(rate * seconds), len(msgs))  # each index once, so every reply is unambiguous
+    client.sent.clear()
+    client.latency.clear()
     period = 1.0 / rate
     start = time.perf_counter()
     for i in range(n):
         due = start + i * period
         while (now := time.perf_counter()) < due:
             executor.spin_once(timeout_sec=max(0.0, due - now))
-        client.obs_pub.publish(observations[i % len(observations)])
+        client.send(i, msgs[i])
     achieved = n / (time.perf_counter() - start)
-    client.spin_until(lambda: client.actions - before >= n, 2.0, executor)
-    return n, client.actions - before, achieved
+    spin_until(executor, lambda: len(client.latency) >= n, 2.0)
+    return n, len(client.latency), achieved, np.asarray(list(client.latency.values())) * 1e3
+
+
+def _distinct_observations(policy_dir: str, count: int) -> tuple[list[np.ndarray], np.ndarray, dict[bytes, int]]:
+    """`count` observations with pairwise different actions for one goal, and those actions."""
+    from coghp_core.runtime import Policy
+
+    policy = Policy.load(policy_dir, num_threads=1)
+    rng = np.random.default_rng(0)
+    goal = np.asarray(policy.meta.goal_template, np.float32) + rng.uniform(-1, 1, policy.meta.goal_dim).astype(np.float32)
+    obs, known = [], {}
+    for _ in range(50 * count):
+        if len(obs) == count:
+            break
+        o = rng.uniform(-1, 1, policy.obs_dim).astype(np.float32)
+        key = policy.act(o, goal).action.tobytes()
+        if key not in known:
+            known[key] = len(obs)
+            obs.append(o)
+    if len(obs) < count:
+        raise SystemExit(f"only {len(obs)} observations with distinct actions found, {count} needed")
+    return obs, goal, known
+
+
+def _msg(vec: np.ndarray) -> Float32MultiArray:
+    return Float32MultiArray(data=vec.astype(np.float32).tolist())
+
+
+def _percentiles(ms: np.ndarray) -> tuple[float, float, float]:
+    if not len(ms):
+        return float("nan"), float("nan"), float("nan")
+    p50, p99 = np.percentile(ms, [50, 99])
+    return float(p50), float(p99), float(ms.max())
+
+
+def measure(client: Client, executor, msgs, args, proc) -> dict:
+    round_trips(client, executor, msgs, min(300, args.round_trips))  # warm-up
+    spin_until(executor, lambda: False, 0.2)  # late duplicates of the priming pings, then count afresh
+    client.unmatched = 0
+    cpu0 = cpu_seconds(proc.pid)
+    rt = round_trips(client, executor, msgs, args.round_trips)
+    cpu_ms = (cpu_seconds(proc.pid) - cpu0) / len(rt) * 1e3
+    seen = client.diagnostics
+    spin_until(executor, lambda: client.diagnostics is not seen, 3.0)
+    inference = {k: float(client.values().get(f"inference {k} ms", "nan")) for k in ("p50", "p99")}
+    rows, best = [], 0.0
+    for rate in args.rates:
+        sent, got, achieved, lat = sustained(client, executor, msgs, rate, args.seconds)
+        rows.append((rate, achieved, sent, got, *_percentiles(lat)))
+        print(f"  rate {rate}/s (sent at {achieved:.0f}/s): {got}/{sent} answered; latency p50 "
+              f"{rows[-1][4]:.3f} p99 {rows[-1][5]:.3f} ms", flush=True)
+        if got != sent or achieved < 0.98 * rate:
+            break
+        best = achieved
+    return dict(rt=rt, cpu_ms=cpu_ms, inference=inference, rows=rows, best=best)
 
 
 def main() -> int:
@@ -113,55 +197,51 @@ def main() -> int:
                         help="the node command (e.g. install/coghp_ros/lib/coghp_ros/policy_node)")
     parser.add_argument("--round-trips", type=int, default=3000)
     parser.add_argument("--seconds", type=float, default=3.0, help="duration of each sustained-rate step")
+    parser.add_argument("--rates", type=lambda v: [int(r) for r in v.split(",")], default=list(RATES),
+                        help="comma-separated sustained rates to try, rising (default: %(default)s)")
     parser.add_argument("--domain-id", type=int, default=180 + os.getpid() % 40)
     parser.add_argument("--out", type=Path, help="write a markdown summary here")
     args = parser.parse_args()
 
-    load_before = os.getloadavg()[0]
+    obs, goal, known = _distinct_observations(args.policy, max(int(max(args.rates) * args.seconds), 1000))
+    msgs = [_msg(o) for o in obs]
+    load_before = os.getloadavg()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
-    node_cmd = [*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}"]
-    proc = subprocess.Popen(node_cmd, env=env)
+    proc = subprocess.Popen([*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}"], env=env)
     rclpy.init()
-    client = Client()
-    executor = rclpy.executors.SingleThreadedExecutor()
+    client = Client(known)
+    executor = EventsExecutor()
     executor.add_node(client)
+    results = {}
     try:
-        if not client.spin_until(lambda: client.diagnostics is not None and client.diagnostics.status[0].values
-                                 and client.obs_pub.get_subscription_count()
-                                 and client.action_sub.get_publisher_count(), 30.0, executor):
-            raise SystemExit("policy_node did not come up (no diagnostics / endpoints within 30 s)")
-        obs_dim, goal_dim = client.expected_lengths()
-        rng = np.random.default_rng(0)
-        observations = [_msg(rng.uniform(-1, 1, obs_dim)) for _ in range(1000)]
-        client.goal_pub.publish(_msg(rng.uniform(-1, 1, goal_dim)))
-        # The goal travels on its own topic: ping until the node acts, then start measuring.
-        if not client.spin_until(lambda: (client.obs_pub.publish(observations[0]) or client.actions > 0),
-                                 10.0, executor):
+        if not spin_until(executor, lambda: client.diagnostics is not None and client.obs_pub.get_subscription_count()
+                          and client.action_sub.get_publisher_count(), 60.0):
+            raise SystemExit("policy_node did not come up (no diagnostics / endpoints within 60 s)")
+        client.goal_pub.publish(_msg(goal))
+        if not spin_until(executor, lambda: (client.send(0, msgs[0]), executor.spin_once(timeout_sec=0.02),
+                                             0 in client.latency)[-1], 10.0):
             raise SystemExit("policy_node never answered an observation")
-        round_trips(client, executor, observations[:200])  # warm-up
-        cpu_before = cpu_seconds(proc.pid)
-        rt = round_trips(client, executor, (observations * (args.round_trips // 1000 + 1))[:args.round_trips])
-        node_cpu_ms = (cpu_seconds(proc.pid) - cpu_before) / len(rt) * 1e3
-        p50, p99 = np.percentile(rt, [50, 99])
-        # The node's own timing of Policy.act over its last 1000 calls (all inside the round trips).
-        seen = client.diagnostics
-        client.spin_until(lambda: client.diagnostics is not seen, 3.0, executor)
-        inference = {k: float(client.values()[f"inference {k} ms"]) for k in ("p50", "p99")}
-        print(f"round trip over {len(rt)}: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {rt.max():.3f} ms; "
-              f"node CPU {node_cpu_ms:.3f} ms per action; Policy.act alone p50 {inference['p50']:.3f} ms, "
-              f"p99 {inference['p99']:.3f} ms")
-        best, rows = 0.0, []
-        for rate in RATES:
-            sent, got, achieved = sustained(client, executor, observations, rate, args.seconds)
-            rows.append((rate, achieved, sent, got))
-            print(f"rate {rate}/s (sent at {achieved:.0f}/s): {got}/{sent} answered")
-            if got != sent or achieved < 0.98 * rate:
-                break
-            best = achieved
-        print(f"highest sustained rate with no dropped observation: {best:.0f} actions/s")
+        for label in ("no visualisation subscribers", "RViz-like subscriber on subgoals and markers"):
+            viewer = None
+            if label.startswith("RViz"):
+                viewer = Viewer()
+                executor.add_node(viewer)
+                spin_until(executor, lambda: viewer.messages > 0 or (client.send(0, msgs[0]), False)[-1], 10.0)
+            print(f"{label}:", flush=True)
+            r = measure(client, executor, msgs, args, proc)
+            r["unmatched"] = client.unmatched
+            p50, p99, mx = _percentiles(r["rt"])
+            print(f"  round trip over {len(r['rt'])}: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max {mx:.3f} ms; node CPU "
+                  f"{r['cpu_ms']:.3f} ms per action; highest sustained rate {r['best']:.0f}/s", flush=True)
+            if viewer is not None:
+                r["viewer_messages"] = viewer.messages
+            results[label] = r
+        for label, r in results.items():
+            if r["unmatched"]:  # a reply that came after its sustained step gave up on it
+                print(f"warning: {label}: {r['unmatched']} replies matched no pending observation", flush=True)
         if args.out:
-            _write(args.out, args, rt, node_cpu_ms, inference, rows, best, (load_before, os.getloadavg()[0]))
+            _write(args.out, args, results, (load_before, os.getloadavg()))
     finally:
         client.destroy_node()
         rclpy.try_shutdown()
@@ -184,40 +264,52 @@ def _policy_line(policy: str) -> str:
     meta = json.loads((Path(policy) / "policy.json").read_text())
     cfg = meta["config"]
     return (f"Policy: {meta['env_name']}, CoGHP H = {meta['num_subgoals']}, feature_dim {meta['feature_dim']}, "
-            f"MLPs {'x'.join(str(d) for d in cfg['hidden_dims'])}, backbone {cfg['backbone']}, "
-            f"observation {meta['obs_dim']}, action {meta['action_dim']}; node defaults (event mode, 1 thread).")
+            f"MLPs {'x'.join(str(d) for d in cfg['hidden_dims'])}, observation {meta['obs_dim']}, action "
+            f"{meta['action_dim']}; node defaults (event mode, 1 thread, EventsExecutor).")
 
 
-def _write(path: Path, args, rt: np.ndarray, node_cpu_ms: float, inference: dict[str, float], rows,
-           best: float, load: tuple[float, float]) -> None:
-    p50, p99 = np.percentile(rt, [50, 99])
+def _write(path: Path, args, results: dict, load: tuple) -> None:
+    (b1, b5, b15), (a1, a5, a15) = load
     lines = [
         "# policy_node latency",
         "",
-        f"Command: `.venv/bin/python benchmarks/policy_node_latency.py --policy {args.policy}`  ",
-        f"Machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, "
-        f"Python {platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS); "
-        f"1-minute load average {load[0]:.1f} before, {load[1]:.1f} after (other work on the machine counts).  ",
+        f"Command: `.venv/bin/python benchmarks/policy_node_latency.py --policy {args.policy}` "
+        f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
+        f"Machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python "
+        f"{platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS).  ",
+        f"Load average (1/5/15 min) {b1:.2f} / {b5:.2f} / {b15:.2f} before, {a1:.2f} / {a5:.2f} / {a15:.2f} after: "
+        "anything above ~0.5 means other work shared the two cores.  ",
         _policy_line(args.policy),
         "",
-        f"Round trip (client publishes an observation, waits for the action), {len(rt)} samples:",
-        "",
-        "| p50 | p99 | max | node CPU per action | Policy.act in the node p50 / p99 |",
-        "| --- | --- | --- | --- | --- |",
-        f"| {p50:.3f} ms | {p99:.3f} ms | {rt.max():.3f} ms | {node_cpu_ms:.3f} ms | "
-        f"{inference['p50']:.3f} / {inference['p99']:.3f} ms |",
-        "",
-        f"Sustained event mode, {args.seconds:g} s per rate (reliable QoS, depth 100):",
-        "",
-        "| target rate | achieved send rate | observations | actions |",
-        "| --- | --- | --- | --- |",
-        *[f"| {r}/s | {a:.0f}/s | {s} | {g} |" for r, a, s, g in rows],
-        "",
-        f"Highest sustained rate with no dropped observation: **{best:.0f} actions/s**.",
+        "Every reply is matched to its observation (distinct observations with known actions).",
         "",
     ]
+    for label, r in results.items():
+        p50, p99, mx = _percentiles(r["rt"])
+        lines += [
+            f"## {label}",
+            "",
+            f"Ping-pong round trip, {len(r['rt'])} samples:",
+            "",
+            "| p50 | p99 | max | node CPU per action | Policy.act in the node p50 / p99 |",
+            "| --- | --- | --- | --- | --- |",
+            f"| {p50:.3f} ms | {p99:.3f} ms | {mx:.3f} ms | {r['cpu_ms']:.3f} ms | "
+            f"{r['inference']['p50']:.3f} / {r['inference']['p99']:.3f} ms |",
+            "",
+            f"Sustained, {args.seconds:g} s per rate; latency of the answers during that run:",
+            "",
+            "| target rate | achieved send rate | observations | answered | p50 | p99 | max |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+            *[f"| {rate}/s | {a:.0f}/s | {s} | {g} | {q50:.3f} ms | {q99:.3f} ms | {qmax:.3f} ms |"
+              for rate, a, s, g, q50, q99, qmax in r["rows"]],
+            "",
+            f"Highest sustained rate with every observation answered: **{r['best']:.0f} actions/s**.",
+            "",
+        ]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines))
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
 
 
 if __name__ == "__main__":
