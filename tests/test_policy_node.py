@@ -133,11 +133,19 @@ class Client:
 
         self.spin_until(got_all, "the first action, subgoals and markers")
         want = reference.act(sentinel, goal)
-        self.obs_pub.publish(vec_msg(sentinel))
-        self.spin_until(lambda: np.array_equal(self.actions[-1], want.action)
-                        and np.array_equal(subgoals_from_msg(self.subgoals[-1]), want.subgoals)
-                        and _xy(self.markers[-1].markers[-1].points[0]) == tuple(sentinel.astype(float)),
-                        "the sentinel's action, subgoals and markers")
+
+        last_sent = [0.0]
+
+        def sentinel_seen() -> bool:  # sent once; again only if nothing came of it for 5 s
+            if time.monotonic() - last_sent[0] > 5.0:
+                self.obs_pub.publish(vec_msg(sentinel))
+                last_sent[0] = time.monotonic()
+            self.executor.spin_once(timeout_sec=0.05)
+            return (np.array_equal(self.actions[-1], want.action)
+                    and np.array_equal(subgoals_from_msg(self.subgoals[-1]), want.subgoals)
+                    and _xy(self.markers[-1].markers[-1].points[0]) == tuple(sentinel.astype(float)))
+
+        self.spin_until(sentinel_seen, "the sentinel's action, subgoals and markers")
         self.actions.clear(), self.subgoals.clear(), self.markers.clear()
 
     def processed(self, count: int) -> DiagnosticStatus:
