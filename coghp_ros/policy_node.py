@@ -15,7 +15,6 @@ import functools
 import sys
 from typing import TYPE_CHECKING, Callable
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
