@@ -62,7 +62,8 @@ def phi(agent, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
                                torch.as_tensor(goals, dtype=torch.float32)).numpy()
 
 
-def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float, k: int) -> tuple[np.ndarray, np.ndarray]:
+def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float,
+                 k: int) -> tuple[np.ndarray, np.ndarray]:
     """(s, s[min(t + k, trajectory end)]) for every dataset state within `radius` of `point`."""
     obs = data["observations"]
     ends = np.nonzero(data["terminals"])[0]
@@ -176,11 +177,14 @@ def report(d: dict) -> str:
         else:
             lines.append(f"    {name:7s}      0")
     lines.append("    V(., g) along the BFS path: " + ", ".join(f"{p} {v:.1f}" for p, v in d["H1_value_along_path"]))
-    lines.append("H2  cos(e_g task goal, e_g cell): " + ", ".join(f"{c} {v:.2f}" for c, v in d["H2_cos_task_goal_vs"].items()))
-    lines.append("    z_1 = a toward + b away, per goal: " + ", ".join(f"{c} {v}" for c, v in d["H2_z1_blend_per_goal"].items()))
+    lines.append("H2  cos(e_g task goal, e_g cell): "
+                 + ", ".join(f"{c} {v:.2f}" for c, v in d["H2_cos_task_goal_vs"].items()))
+    lines.append("    z_1 = a toward + b away, per goal: "
+                 + ", ".join(f"{c} {v}" for c, v in d["H2_z1_blend_per_goal"].items()))
     if "H3_mode_distance" in d:
         lines.append(f"H3  mode distance {d['H3_mode_distance']:.2f}, within-mode std {d['H3_within_mode_std']:.2f}; "
-                     f"task z_1 blend {d['H3_task_z1_blend']}; action norm at the point {d['action_norm_at_point']:.3f}")
+                     f"task z_1 blend {d['H3_task_z1_blend']}; "
+                     f"action norm at the point {d['action_norm_at_point']:.3f}")
     if "success_from_task_start" in d:
         lines.append("    success from the task's start: " + ", ".join(
             f"{c} {v * 100:.0f} %" for c, v in d["success_from_task_start"].items()))

@@ -142,7 +142,8 @@ def _distinct_observations(policy_dir: str, count: int) -> tuple[list[np.ndarray
 
     policy = Policy.load(policy_dir, num_threads=1)
     rng = np.random.default_rng(0)
-    goal = np.asarray(policy.meta.goal_template, np.float32) + rng.uniform(-1, 1, policy.meta.goal_dim).astype(np.float32)
+    goal = (np.asarray(policy.meta.goal_template, np.float32)
+            + rng.uniform(-1, 1, policy.meta.goal_dim).astype(np.float32))
     obs, known = [], {}
     for _ in range(50 * count):
         if len(obs) == count:

@@ -69,7 +69,8 @@ def resolve_checkpoint(path: str | Path) -> Path:
     if p.is_dir():
         p = p / CHECKPOINT_NAME
     if not p.exists():
-        raise CheckpointError(f"no checkpoint at {p}: pass a run directory made by `coghp train` or its {CHECKPOINT_NAME}")
+        raise CheckpointError(f"no checkpoint at {p}: pass a run directory made by `coghp train` or its "
+                              f"{CHECKPOINT_NAME}")
     return p
 
 
@@ -95,7 +96,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if missing:
         raise CheckpointError(f"{p} is missing {', '.join(missing)}: not a coghp checkpoint")
     if payload["format_version"] != FORMAT_VERSION:
-        raise CheckpointError(f"{p} has checkpoint format {payload['format_version']}, this coghp reads {FORMAT_VERSION}")
+        raise CheckpointError(f"{p} has checkpoint format {payload['format_version']}, "
+                              f"this coghp reads {FORMAT_VERSION}")
     bad = non_finite_tensor(payload["state"])
     if bad:
         raise CheckpointError(f"{p} holds NaN or inf values ({bad}): the run diverged; retrain it (e.g. a lower lr)")
@@ -113,5 +115,6 @@ def build_agent(payload: dict[str, Any], device: str = "cpu", with_optimizers: b
         agent.load_state_dict(payload["state"], with_optimizers=with_optimizers)
     except (RuntimeError, KeyError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0][:200]
-        raise CheckpointError(f"checkpoint weights do not match its config ({first}); the file is inconsistent") from None
+        raise CheckpointError(f"checkpoint weights do not match its config ({first}); "
+                              "the file is inconsistent") from None
     return agent

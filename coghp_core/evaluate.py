@@ -165,7 +165,8 @@ def evaluate(agent_or_act, env_name: str, tasks: list[int] | None = None, episod
     wall = time.perf_counter() - t0
     for env in envs:
         env.close()
-    out = {"env_name": env_name, "tasks": per_task, "overall": float(np.mean([v["success"] for v in per_task.values()])),
+    overall = float(np.mean([v["success"] for v in per_task.values()]))
+    out = {"env_name": env_name, "tasks": per_task, "overall": overall,
            "episodes_per_task": episodes, "seed": seed, "temperature": temperature, "wall_time_s": round(wall, 2),
            "env_steps": total_steps, "episodes_per_s": round(len(tasks) * episodes / wall, 3)}
     if record:
@@ -174,7 +175,8 @@ def evaluate(agent_or_act, env_name: str, tasks: list[int] | None = None, episod
 
 
 def format_table(result: dict[str, Any]) -> str:
-    lines = [f"{result['env_name']}  ({result['episodes_per_task']} episodes per task, temperature {result['temperature']})",
+    lines = [f"{result['env_name']}  ({result['episodes_per_task']} episodes per task, "
+             f"temperature {result['temperature']})",
              "task  success"]
     lines += [f"{t:>4}  {v['success'] * 100:6.1f} %" for t, v in result["tasks"].items()]
     lines.append(f" all  {result['overall'] * 100:6.1f} %")
@@ -199,7 +201,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run directory, its checkpoint.pt, or a policy directory made by coghp export")
     p.add_argument("--episodes", type=int, default=50, help="episodes per task (OGBench's paper protocol: 50)")
     p.add_argument("--tasks", help="comma-separated evaluation task ids (default: 1,2,3,4,5)")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the episodes' resets (episode k of task t: seed + 1000 t + k)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="base seed of the episodes' resets (episode k of task t: seed + 1000 t + k)")
     p.add_argument("--temperature", type=float, default=0.0, help="0: deterministic (Gaussian means)")
     p.add_argument("--unbatched", action="store_true", help="one policy call per episode per step (for timing)")
     p.add_argument("--json", dest="json_out", help="write the results as JSON here")

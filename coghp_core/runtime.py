@@ -224,7 +224,8 @@ class _FastCoGHPActor:
         if self.pair:  # e_o and e_g together, (2, F)
             e = _length_normalize(_run_mlp_pair(obs, x2, self.state_encoder, second))
         else:
-            e = torch.cat([_length_normalize(_run_mlp(obs, self.state_encoder)), _length_normalize(_run_mlp(x2, second))])
+            e = torch.cat([_length_normalize(_run_mlp(obs, self.state_encoder)),
+                           _length_normalize(_run_mlp(x2, second))])
         tokens = torch.cat([e, self.init_tokens])  # (H + 3, F): e_o, e_g, slots in generation order, action slot
         for j in range(h):
             z = _run_mlp(_run_mixer(tokens, self.blocks)[2 + j:3 + j], self.subgoal_head)
@@ -286,7 +287,8 @@ class Policy:
             try:
                 module.load_state_dict(sub)
             except RuntimeError as exc:
-                raise CheckpointError(f"policy weights do not match policy.json ({str(exc).splitlines()[0][:160]})") from None
+                first = str(exc).splitlines()[0][:160]
+                raise CheckpointError(f"policy weights do not match policy.json ({first})") from None
             module.eval()
         _check_output_shapes(meta, actor)
         # CoGHP acts through the flattened batch-1 forward unless asked not to (or its backbone has none).

@@ -37,7 +37,8 @@ def check_xy_indices(meta: PolicyMeta) -> None:
     ok = (len(xy) == 2 and all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < meta.goal_dim for i in xy)
           and xy[0] != xy[1])
     if not ok:
-        raise ConfigurationError(f"policy xy_indices {list(xy)} are not two distinct integers in 0..{meta.goal_dim - 1} "
+        raise ConfigurationError(f"policy xy_indices {list(xy)} are not two distinct integers in "
+                                 f"0..{meta.goal_dim - 1} "
                                  "(the goal's x and y); re-export the policy with: coghp export RUN --out DIR")
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One entry point for a fresh machine: installs everything into .venv (PyPI only, pinned), then
 #   scripts/run.sh main   runs the main job: the closed-loop ROS 2 demo with the shipped policy
-#   scripts/run.sh test   runs the whole test suite
+#   scripts/run.sh test   runs the linter (ruff), then the whole test suite
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -24,6 +24,7 @@ case "${1:-main}" in
     exec .venv/bin/coghp demo "${@:2}"
     ;;
   test)
+    .venv/bin/ruff check .   # the linter first (rules and line length: ruff.toml)
     exec .venv/bin/python -m pytest -q tests "${@:2}"
     ;;
   *)

@@ -277,7 +277,8 @@ def test_simulation_replays_coghp_evals_episode_loop_bit_for_bit(ant_policy, one
 
 def test_demo_env_and_policy_must_name_the_same_maze(tiny_policy_dir, ant_policy, tmp_path, monkeypatch, capsys):
     assert demo.ogbench_env(ANT) == demo.ogbench_env("antmaze-medium-stitch-v0") == "antmaze-medium-v0"
-    assert demo.ogbench_env("scene-play-v0") == "scene-v0" and demo.ogbench_env("antmaze-large-v0") == "antmaze-large-v0"
+    assert demo.ogbench_env("scene-play-v0") == "scene-v0"
+    assert demo.ogbench_env("antmaze-large-v0") == "antmaze-large-v0"
     assert demo.choose(None, ant_policy) == (ANT, ant_policy.resolve())
     assert demo.choose("antmaze-medium-stitch-v0", ant_policy) == ("antmaze-medium-stitch-v0", ant_policy.resolve())
     for env_name, policy, trained_on in ((ANT, tiny_policy_dir, "pointmaze-medium-navigate-v0"),

@@ -125,7 +125,8 @@ def test_timer_mode_acts_on_the_newest_and_stops_when_stale(policy):
     assert timer.observe(_obs(0), now=0.0) is None  # timer mode only stores it
     assert timer.observe(_obs(1), now=0.1) is None
     out = timer.act_on_latest(now=0.4)
-    np.testing.assert_array_equal(out.action, policy.act(np.array(_obs(1), np.float32), np.array(GOAL, np.float32)).action)
+    want = policy.act(np.array(_obs(1), np.float32), np.array(GOAL, np.float32)).action
+    np.testing.assert_array_equal(out.action, want)
     assert timer.act_on_latest(now=0.7) is None
     report = timer.report(now=0.7)
     assert report.level == Level.WARN and report.message == "observation stale: 0.60 s old, timeout 0.5 s"

@@ -80,7 +80,8 @@ def test_ungeneratable_missing_dataset_says_so(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="cannot make humanoidmaze-large-navigate-v0"):
         dataset.load("humanoidmaze-large-navigate-v0", tmp_path)
     # antmaze is generated, walked by the ant expert: the suggested command passes it.
-    with pytest.raises(DatasetError, match="coghp datagen --env antmaze-large-navigate-v0 --out .* --expert experts/ant`"):
+    fix = "coghp datagen --env antmaze-large-navigate-v0 --out .* --expert experts/ant`"
+    with pytest.raises(DatasetError, match=fix):
         dataset.load("antmaze-large-navigate-v0", tmp_path)
 
 

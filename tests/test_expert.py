@@ -23,7 +23,8 @@ SMALL = SACConfig(actor_hidden_dims=(16, 16), value_hidden_dims=(16, 16), batch_
 
 def _batch(n: int = 8, obs_dim: int = 5, act_dim: int = 3, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    return {"observations": torch.randn(n, obs_dim, generator=g), "actions": torch.rand(n, act_dim, generator=g) * 2 - 1,
+    return {"observations": torch.randn(n, obs_dim, generator=g),
+            "actions": torch.rand(n, act_dim, generator=g) * 2 - 1,
             "rewards": torch.randn(n, generator=g), "masks": (torch.rand(n, generator=g) > 0.3).float(),
             "next_observations": torch.randn(n, obs_dim, generator=g)}
 
@@ -67,7 +68,8 @@ def test_critic_loss_is_the_soft_min_q_target() -> None:
         eps = torch.randn(mean.shape, generator=gen)
         x = mean + log_std.exp() * eps
         a = torch.tanh(x)
-        logp = torch.distributions.Normal(mean, log_std.exp()).log_prob(x).sum(-1) - torch.log(1 - a ** 2 + 1e-12).sum(-1)
+        logp = (torch.distributions.Normal(mean, log_std.exp()).log_prob(x).sum(-1)
+                - torch.log(1 - a ** 2 + 1e-12).sum(-1))
         q_next = torch.minimum(*sac.target_critic(b["next_observations"], a))
         target = b["rewards"] + 0.99 * b["masks"] * (q_next - 0.3 * logp)
         q = sac.critic(b["observations"], b["actions"])

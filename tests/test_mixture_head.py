@@ -22,7 +22,8 @@ def batch(h: int, n: int = 6, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
     succ = (torch.rand(n, generator=g) < 0.3).float()
-    return {"observations": r(n, OBS), "next_observations": r(n, OBS), "actions": torch.rand(n, ACT, generator=g) * 2 - 1,
+    return {"observations": r(n, OBS), "next_observations": r(n, OBS),
+            "actions": torch.rand(n, ACT, generator=g) * 2 - 1,
             "value_goals": r(n, OBS), "rewards": succ - 1, "masks": 1 - succ, "actor_goals": r(n, OBS),
             "subgoal_targets": r(n, h, OBS)}
 
@@ -39,7 +40,8 @@ def test_mixture_log_prob_by_hand():
     got = mixture_log_prob(means, log_stds, logits, torch.tensor(x[None], dtype=torch.float32)).item()
     assert got == pytest.approx(math.log(w @ dens), rel=1e-5)
     # One unit-std component is the Gaussian head's log-likelihood.
-    one = mixture_log_prob(means[:, :1], torch.zeros(1, 1, 2), logits[:, :1], torch.tensor(x[None], dtype=torch.float32))
+    one = mixture_log_prob(means[:, :1], torch.zeros(1, 1, 2), logits[:, :1],
+                           torch.tensor(x[None], dtype=torch.float32))
     torch.testing.assert_close(one, gaussian_log_prob(means[:, 0], torch.tensor(x[None], dtype=torch.float32)))
 
 

@@ -49,7 +49,8 @@ def test_authors_preset_refuses_envs_the_readme_does_not_cover():
 ])
 def test_paper_preset_is_the_table_with_the_alternating_update(env, h, k, fd, lam, gamma):
     cfg = make_config(TrainSpec(env_name=env, preset="paper"))
-    assert (cfg.num_subgoals, cfg.subgoal_steps, cfg.feature_dim, cfg.subgoal_weight, cfg.discount) == (h, k, fd, lam, gamma)
+    got = (cfg.num_subgoals, cfg.subgoal_steps, cfg.feature_dim, cfg.subgoal_weight, cfg.discount)
+    assert got == (h, k, fd, lam, gamma)
     assert cfg.update_scheme == "alternating" and not cfg.subgoal_loss_mean
     assert (cfg.causal_mixer, cfg.mixer_layer_norm) == ("learnable", True)
 
@@ -58,5 +59,6 @@ def test_print_config_shows_the_authors_values():
     out = subprocess.run([sys.executable, "-m", "coghp_core.cli", "train", "--print-config", "--preset", "authors",
                           "--env", "pointmaze-giant-navigate-v0"], capture_output=True, text=True, check=True)
     cfg = json.loads(out.stdout)
-    assert (cfg["num_subgoals"], cfg["subgoal_steps"], cfg["feature_dim"], cfg["lr"], cfg["discount"]) == (3, 50, 32, 1e-5, 0.99)
+    got = (cfg["num_subgoals"], cfg["subgoal_steps"], cfg["feature_dim"], cfg["lr"], cfg["discount"])
+    assert got == (3, 50, 32, 1e-5, 0.99)
     assert cfg["update_scheme"] == "joint" and cfg["subgoal_loss_mean"] is True

@@ -68,7 +68,8 @@ class CoGHPSeparateAgent(CoGHPAgent):
         mean = self.low_actor(torch.cat([obs, latents[:, -1]], dim=-1))
         decoded = self.decoder(latents)
         if temperature > 0:
-            mean = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+            mean = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype,
+                                                    device=mean.device)
         return {"actions": mean.clamp(-1.0, 1.0), "latents": latents, "subgoals": decoded}
 
     def modules(self) -> dict[str, nn.Module]:

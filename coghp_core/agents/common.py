@@ -71,7 +71,8 @@ def awr_weights(adv: torch.Tensor, alpha: float, clip: float = 100.0) -> torch.T
     return torch.exp(alpha * adv).clamp(max=clip)
 
 
-def ddpg_bc_loss(q: torch.Tensor, mean: torch.Tensor, actions: torch.Tensor, alpha: float) -> tuple[torch.Tensor, dict[str, float]]:
+def ddpg_bc_loss(q: torch.Tensor, mean: torch.Tensor, actions: torch.Tensor,
+                 alpha: float) -> tuple[torch.Tensor, dict[str, float]]:
     """-Q / |Q|.mean() (no gradient through the normaliser) - alpha * log pi(a_data)."""
     q_loss = -q.mean() / (q.abs().mean().detach() + 1e-6)
     log_prob = gaussian_log_prob(mean, actions)

@@ -76,7 +76,8 @@ class GCIVLAgent(BaselineAgent):
         cfg, value = self.cfg, self.nets["value"]
         v_loss, info = ivl_value_loss(value, self.targets["value"], b, b["value_goals"], cfg.discount, cfg.expectile)
         with torch.no_grad():
-            adv = value(b["next_observations"], b["actor_goals"]).mean(0) - value(b["observations"], b["actor_goals"]).mean(0)
+            adv = (value(b["next_observations"], b["actor_goals"]).mean(0)
+                   - value(b["observations"], b["actor_goals"]).mean(0))
         mean = self.nets["actor"](b["observations"], b["actor_goals"])
         a_loss = -(awr_weights(adv, cfg.alpha) * gaussian_log_prob(mean, b["actions"])).mean()
         info.update({"actor/loss": a_loss.item(), "actor/adv": adv.mean().item(),

@@ -4,7 +4,7 @@ d(s, g) = IQE(phi(s), phi(g)) is a learned quasimetric (value V = -d). With rand
 and dataset transitions (s, s'):
 
     L_d   = E[100 softplus(5 - d(s, g) / 100)] + sg(lambda) * E[relu(d(s, s') - 1)^2]      (push apart, keep steps <= 1)
-    L_lam = lambda * (eps - sg(E[relu(d(s, s') - 1)^2])),  lambda = exp(log_lambda)        (dual ascent on the constraint)
+    L_lam = lambda * (eps - sg(E[relu(d(s, s') - 1)^2])),  lambda = exp(log_lambda)   (dual ascent on the constraint)
     L_dyn = E[(d(phi(s'), f(s, a)) + d(f(s, a), phi(s'))) / 2],  f(s, a) = phi(s) + MLP([phi(s), a])
     L_pi  = -Q / E|Q| - alpha * E[log pi(a | s, g)],  Q = -d(f(s, clip(mu(s, g))), phi(g))   (phi, f, IQE frozen)
 
@@ -43,7 +43,8 @@ class QRLConfig(ConfigMixin):
 
     def check(self) -> None:
         if self.latent_dim % self.dim_per_component:
-            raise ConfigError(f"latent_dim {self.latent_dim} must be a multiple of dim_per_component {self.dim_per_component}")
+            raise ConfigError(f"latent_dim {self.latent_dim} must be a multiple of dim_per_component "
+                              f"{self.dim_per_component}")
 
 
 class QuasimetricValue(nn.Module):
@@ -91,8 +92,9 @@ class QRLAgent(BaselineAgent):
                 z_s, z_g = value.phi(obs), value.phi(b["actor_goals"])
             q = -value.iqe(self.predict_next(z_s, mean.clamp(-1.0, 1.0)), z_g)
         a_loss, info = ddpg_bc_loss(q, mean, b["actions"], cfg.alpha)
-        info.update({"value/loss": v_loss.item(), "value/d_neg": d_neg.mean().item(), "value/d_pos": d_pos.mean().item(),
-                     "value/lam": lam.item(), "dynamics/loss": dyn_loss.item(), "actor/loss": a_loss.item()})
+        info.update({"value/loss": v_loss.item(), "value/d_neg": d_neg.mean().item(),
+                     "value/d_pos": d_pos.mean().item(), "value/lam": lam.item(), "dynamics/loss": dyn_loss.item(),
+                     "actor/loss": a_loss.item()})
         return v_loss + lam_loss + dyn_loss + a_loss, info
 
     @torch.inference_mode()

@@ -17,7 +17,8 @@ from coghp_core.data.sampling import GoalSampler, GoalSampling
 
 
 class HierarchicalGoalSampler(GoalSampler):
-    def sample(self, batch_size: int, rng: np.random.Generator, idxs: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               idxs: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if idxs is None:
             idxs = rng.integers(0, self.size, size=batch_size)
         batch = super().sample(batch_size, rng, idxs)

@@ -5,8 +5,8 @@ them offline. Point-mass mazes follow the BFS oracle with N(0, 0.5) action noise
 datasets use OGBench's scripted oracles (PlanOracle for play, MarkovOracle for noisy). Output is
 deterministic for a given seed. antmaze datasets are collected by a locomotion expert (`--expert`,
 e.g. the shipped experts/ant) walking toward the BFS oracle's subgoal, with N(0, 0.2) action noise
-(explore: random directions every 10 steps, noise 1.0). Manipulation is slow (about 780 env steps/s for cube on one core):
-use --episodes for a quick, smaller dataset.
+(explore: random directions every 10 steps, noise 1.0). Manipulation is slow (about 780 env steps/s
+for cube on one core): use --episodes for a quick, smaller dataset.
 """
 from __future__ import annotations
 

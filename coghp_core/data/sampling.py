@@ -67,7 +67,8 @@ class GoalSampler:
         steps = np.arange(h, 0, -1, dtype=np.int64) * self.cfg.subgoal_steps
         return np.minimum(idxs[:, None] + steps[None, :], goal_idxs[:, None])
 
-    def sample(self, batch_size: int, rng: np.random.Generator, idxs: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def sample(self, batch_size: int, rng: np.random.Generator,
+               idxs: np.ndarray | None = None) -> dict[str, np.ndarray]:
         ds = self.dataset
         if idxs is None:
             idxs = rng.integers(0, self.size, size=batch_size)

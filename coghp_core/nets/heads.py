@@ -58,7 +58,8 @@ class MixtureHead(nn.Module):
         return means, log_stds, out[..., 2 * kd:]
 
 
-def mixture_log_prob(means: torch.Tensor, log_stds: torch.Tensor, logits: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+def mixture_log_prob(means: torch.Tensor, log_stds: torch.Tensor, logits: torch.Tensor,
+                     x: torch.Tensor) -> torch.Tensor:
     """log sum_k softmax(logits)_k N(x; means_k, diag(exp(log_stds_k))^2); means/log_stds (..., K, D),
     logits (..., K), x (..., D)."""
     z = (x.unsqueeze(-2) - means) * torch.exp(-log_stds)

@@ -72,8 +72,8 @@ class MixerBackbone(nn.Module):
                  channel_hidden: int = 32, causal_mixer: str = "learnable", layer_norm: bool = True,
                  gelu: str = "tanh", ln_eps: float = 1e-5):
         super().__init__()
-        self.blocks = nn.Sequential(*[MixerBlock(num_tokens, dim, token_hidden, channel_hidden, causal_mixer, layer_norm,
-                                                 gelu, ln_eps)
+        self.blocks = nn.Sequential(*[MixerBlock(num_tokens, dim, token_hidden, channel_hidden, causal_mixer,
+                                                 layer_norm, gelu, ln_eps)
                                       for _ in range(num_blocks)])
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

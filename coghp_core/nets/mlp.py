@@ -82,8 +82,10 @@ class EnsembleMLP(nn.Module):
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(torch.zeros(num, 1, b)))
         # Per-member LayerNorm affine parameters, so members stay fully independent.
-        self.ln_scales = nn.ParameterList(nn.Parameter(torch.ones(num, 1, d)) for d in hidden_dims) if layer_norm else None
-        self.ln_shifts = nn.ParameterList(nn.Parameter(torch.zeros(num, 1, d)) for d in hidden_dims) if layer_norm else None
+        self.ln_scales = (nn.ParameterList(nn.Parameter(torch.ones(num, 1, d)) for d in hidden_dims)
+                          if layer_norm else None)
+        self.ln_shifts = (nn.ParameterList(nn.Parameter(torch.zeros(num, 1, d)) for d in hidden_dims)
+                          if layer_norm else None)
         self.num = num
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
