@@ -45,7 +45,8 @@ def batch(seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
     succ = torch.tensor([1.0, 0, 0, 1, 0, 0])
-    return {"observations": r(N, OBS), "next_observations": r(N, OBS), "actions": torch.rand(N, ACT, generator=g) * 2 - 1,
+    return {"observations": r(N, OBS), "next_observations": r(N, OBS),
+            "actions": torch.rand(N, ACT, generator=g) * 2 - 1,
             "value_goals": r(N, OBS), "rewards": succ - 1, "masks": 1 - succ, "actor_goals": r(N, OBS),
             "subgoal_targets": r(N, 1, OBS), "low_actor_goals": r(N, OBS)}
 
@@ -64,7 +65,8 @@ def perturb_targets(agent) -> None:
 
 def ivl_by_hand(value, target, b, goals, gamma, tau) -> float:
     with torch.no_grad():
-        nv, cv, v = target(b["next_observations"], goals), target(b["observations"], goals), value(b["observations"], goals)
+        nv, cv = target(b["next_observations"], goals), target(b["observations"], goals)
+        v = value(b["observations"], goals)
     total = 0.0
     for i in range(N):
         r, m = b["rewards"][i].item(), b["masks"][i].item()
@@ -235,7 +237,8 @@ def test_hiql_loss_is_ivl_plus_high_and_low_awr_plus_decoder():
     b = batch(5)
     loss, info = agent.losses(b)
     value = agent.nets["value"]
-    obs, nxt, lg, hg, ht = b["observations"], b["next_observations"], b["low_actor_goals"], b["actor_goals"], b["subgoal_targets"][:, 0]
+    obs, nxt, lg, hg = b["observations"], b["next_observations"], b["low_actor_goals"], b["actor_goals"]
+    ht = b["subgoal_targets"][:, 0]
     expected = ivl_by_hand(value, agent.target_value, b, b["value_goals"], 0.99, 0.7)
     V = lambda s, g: value(s[None], g[None]).mean().item()  # noqa: E731  mean of the two heads
     with torch.no_grad():
@@ -244,7 +247,8 @@ def test_hiql_loss_is_ivl_plus_high_and_low_awr_plus_decoder():
         rep_mu = agent.nets["high_actor"](obs, hg)
         dec = agent.nets["decoder"](tgt_rep)
     for i in range(N):
-        expected += -min(math.exp(1.5 * (V(nxt[i], lg[i]) - V(obs[i], lg[i]))), 100.0) * logp(act_mu[i], b["actions"][i]) / N
+        w_low = min(math.exp(1.5 * (V(nxt[i], lg[i]) - V(obs[i], lg[i]))), 100.0)
+        expected += -w_low * logp(act_mu[i], b["actions"][i]) / N
         expected += -min(math.exp(2.0 * (V(ht[i], hg[i]) - V(obs[i], hg[i]))), 100.0) * logp(rep_mu[i], tgt_rep[i]) / N
         expected += sum((dec[i, k].item() - ht[i, k].item()) ** 2 for k in range(OBS)) / N
     assert loss.item() == pytest.approx(expected, rel=1e-5)
@@ -314,7 +318,8 @@ def test_hiql_sampler_low_goals_clip_at_trajectory_end_high_targets_at_goal():
     obs = np.arange(20, dtype=np.float32)[:, None].repeat(3, 1)
     terminals = np.zeros(20, np.float32)
     terminals[[9, 19]] = 1
-    ds = {"observations": obs, "next_observations": obs, "actions": np.zeros((20, 2), np.float32), "terminals": terminals}
+    ds = {"observations": obs, "next_observations": obs, "actions": np.zeros((20, 2), np.float32),
+          "terminals": terminals}
     cfg = get_agent("hiql")[1](subgoal_steps=4)
     sampler = hierarchical_sampler(cfg, ds)
     idxs = np.array([0, 3, 7, 12, 18, 19])
@@ -389,10 +394,9 @@ def test_each_baseline_trains_checkpoints_and_evaluates(name, tiny_pointmaze, tm
     payload = load_checkpoint(run)
     assert payload["agent"] == name and payload["step"] == 4
     agent = build_agent(payload, with_optimizers=False)
-    b = {k: v for k, v in sampler_for(agent.cfg, {"observations": np.zeros((3, 2), np.float32),
-                                                   "next_observations": np.zeros((3, 2), np.float32),
-                                                   "actions": np.zeros((3, 2), np.float32),
-                                                   "terminals": np.array([0, 0, 1.0])}).sample(2, np.random.default_rng(0)).items()}
+    tiny_data = {"observations": np.zeros((3, 2), np.float32), "next_observations": np.zeros((3, 2), np.float32),
+                 "actions": np.zeros((3, 2), np.float32), "terminals": np.array([0, 0, 1.0])}
+    b = dict(sampler_for(agent.cfg, tiny_data).sample(2, np.random.default_rng(0)))
     assert np.isfinite(list(agent.update(b).values())).all()
     res = evaluate(agent, env, tasks=[1], episodes=1, show_progress=False)
     assert 0.0 <= res["overall"] <= 1.0 and res["env_steps"] > 0

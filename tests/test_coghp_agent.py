@@ -23,7 +23,8 @@ def batch(h: int, n: int = 16, seed: int = 0) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
     succ = (torch.rand(n, generator=g) < 0.3).float()
-    return {"observations": r(n, OBS), "next_observations": r(n, OBS), "actions": torch.rand(n, ACT, generator=g) * 2 - 1,
+    return {"observations": r(n, OBS), "next_observations": r(n, OBS),
+            "actions": torch.rand(n, ACT, generator=g) * 2 - 1,
             "value_goals": r(n, OBS), "rewards": succ - 1, "masks": 1 - succ, "actor_goals": r(n, OBS),
             "subgoal_targets": r(n, h, OBS)}
 
@@ -353,7 +354,8 @@ def test_decoder_gets_no_gradient_into_the_policy_or_phi():
 def test_subgoal_loss_mean_divides_the_summed_subgoal_loss_by_h():
     b = batch(3)
     summed = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=3), seed=0).actor_loss(b)[1]["subgoal/loss"]
-    mean = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=3, subgoal_loss_mean=True), seed=0).actor_loss(b)[1]["subgoal/loss"]
+    mean_agent = CoGHPAgent(OBS, ACT, small_cfg(num_subgoals=3, subgoal_loss_mean=True), seed=0)
+    mean = mean_agent.actor_loss(b)[1]["subgoal/loss"]
     torch.testing.assert_close(mean * 3, summed)
 
 

@@ -5,7 +5,8 @@ then the primitive action, over the tokens [e_o, e_g, z_H..z_1 slots, action slo
 goal-conditioned value V(s, phi([s; g])) (two heads, Polyak target, expectile loss) gives every
 step its advantage weight:
 
-    subgoal i:  A^h = V(s_i, g) - V(s, g)         loss  -lambda_h * gamma_h^(i-1) * E[exp(beta A^h) log pi(phi([s; s_i]) | ...)]
+    subgoal i:  A^h = V(s_i, g) - V(s, g)
+                loss  -lambda_h * gamma_h^(i-1) * E[exp(beta A^h) log pi(phi([s; s_i]) | ...)]
     action:     A^l = V(s', s_1) - V(s, s_1)      loss  -lambda_l * E[exp(beta A^l) log pi(a | ...)]
 
 Teacher forcing: the ground-truth latents phi([s; s_i]) fill the subgoal slots. The target value
@@ -151,7 +152,8 @@ class ChainOfGoalsPolicy(nn.Module):
                              else MixtureHead(f, cfg.hidden_dims, f, cfg.subgoal_components, cfg.gelu))
         self.action_head = GaussianHead(f, cfg.hidden_dims, action_dim, cfg.gelu)
 
-    def embed(self, obs: torch.Tensor, goal: torch.Tensor, value: GoalConditionedValue) -> tuple[torch.Tensor, torch.Tensor]:
+    def embed(self, obs: torch.Tensor, goal: torch.Tensor,
+              value: GoalConditionedValue) -> tuple[torch.Tensor, torch.Tensor]:
         e_o = self.state_encoder(obs)
         e_g = value.phi(obs, goal) if self.cfg.goal_encoding == "concat" else self.state_encoder(goal)
         return e_o, e_g
@@ -178,7 +180,8 @@ class ChainOfGoalsPolicy(nn.Module):
         sub = self.subgoal_head(picked[:, :h])
         return sub, self.action_head(picked[:, h])
 
-    def teacher_forced(self, e_o: torch.Tensor, e_g: torch.Tensor, gen_latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def teacher_forced(self, e_o: torch.Tensor, e_g: torch.Tensor,
+                       gen_latents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Like `teacher_forced_heads`, with each subgoal as generation picks it at temperature 0 (B, H, F)."""
         sub, action = self.teacher_forced_heads(e_o, e_g, gen_latents)
         return (sub if self.cfg.subgoal_components == 1 else mixture_select(*sub)), action
@@ -200,7 +203,10 @@ class ChainOfGoalsPolicy(nn.Module):
             hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + j]
             if self.cfg.subgoal_components == 1:
                 mean = self.subgoal_head(hid)
-                z = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device) if temperature > 0 else mean
+                z = mean
+                if temperature > 0:
+                    z = mean + temperature * torch.randn(mean.shape, generator=generator, dtype=mean.dtype,
+                                                         device=mean.device)
             else:
                 mix = self.subgoal_head(hid)
                 mean = mixture_select(*mix)
@@ -212,7 +218,8 @@ class ChainOfGoalsPolicy(nn.Module):
         hid = self.backbone(self.tokens(e_o, e_g, filled))[:, 2 + h]
         action = self.action_head(hid)
         if temperature > 0:
-            action = action + temperature * torch.randn(action.shape, generator=generator, dtype=action.dtype, device=action.device)
+            action = action + temperature * torch.randn(action.shape, generator=generator, dtype=action.dtype,
+                                                        device=action.device)
         sub_means = torch.stack(means, dim=1) if h else filled
         return sub_means, filled, action
 
@@ -230,7 +237,8 @@ class CoGHPAgent:
 
     name = "coghp"
 
-    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPConfig, device: str | torch.device = "cpu", seed: int = 0):
+    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPConfig, device: str | torch.device = "cpu",
+                 seed: int = 0):
         cfg.validate()
         torch.manual_seed(seed)
         self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
@@ -334,7 +342,8 @@ class CoGHPAgent:
                 e_g = self.policy.state_encoder(goals)
             mixture = None
             if cfg.teacher_forcing:
-                sub_gen, act_mean = self.policy.teacher_forced_heads(e_o, e_g, to_generation_order(latents, cfg.generation_order))
+                gen_latents = to_generation_order(latents, cfg.generation_order)
+                sub_gen, act_mean = self.policy.teacher_forced_heads(e_o, e_g, gen_latents)
                 if cfg.subgoal_components > 1:
                     mixture = tuple(from_generation_order(x.float(), cfg.generation_order) for x in sub_gen)
                     sub_gen = mixture_select(*sub_gen)
@@ -353,7 +362,8 @@ class CoGHPAgent:
         sub_loss = obs.new_zeros(())
         if h:
             w_h = torch.exp(cfg.subgoal_alpha * adv_h).clamp(max=cfg.adv_clip)
-            logp_h = gaussian_log_prob(sub_means, target_lat) if mixture is None else mixture_log_prob(*mixture, target_lat)
+            logp_h = (gaussian_log_prob(sub_means, target_lat) if mixture is None
+                      else mixture_log_prob(*mixture, target_lat))
             per_step = -(w_h * logp_h).mean(dim=0)  # (H,) far->near
             sub_loss = cfg.subgoal_weight * (self.subgoal_weights() * per_step).sum()
             if cfg.subgoal_loss_mean:

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from coghp_core.agents.common import BaselineAgent, ConfigMixin, GCActor, awr_weights, sample_gaussian
@@ -55,11 +54,6 @@ class HIQLConfig(ConfigMixin):
     def check(self) -> None:
         if self.subgoal_steps < 1 or self.rep_dim < 1:
             raise ConfigError("subgoal_steps and rep_dim must be positive")
-
-    def make_sampler(self, dataset: dict[str, np.ndarray]):
-        from coghp_core.data.baseline_sampling import hierarchical_sampler
-
-        return hierarchical_sampler(self, dataset)
 
 
 class HIQLAgent(BaselineAgent):
