@@ -5,27 +5,17 @@ import numpy as np
 import pytest
 import torch
 
+from test_coghp_agent import ACT, OBS, batch  # the agent tests' random batches
+
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
 from coghp_core.errors import ConfigError
 from coghp_core.nets.heads import GaussianHead, MixtureHead, gaussian_log_prob, mixture_log_prob, mixture_select
-
-OBS, ACT = 4, 2
 
 
 def cfg(**kw) -> CoGHPConfig:
     base = dict(hidden_dims=(32, 32), feature_dim=8, decoder_hidden_dims=(16,), num_subgoals=2, subgoal_steps=3,
                 subgoal_components=3)
     return CoGHPConfig(**{**base, **kw})
-
-
-def batch(h: int, n: int = 6, seed: int = 0) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    r = lambda *s: torch.randn(*s, generator=g)  # noqa: E731
-    succ = (torch.rand(n, generator=g) < 0.3).float()
-    return {"observations": r(n, OBS), "next_observations": r(n, OBS),
-            "actions": torch.rand(n, ACT, generator=g) * 2 - 1,
-            "value_goals": r(n, OBS), "rewards": succ - 1, "masks": 1 - succ, "actor_goals": r(n, OBS),
-            "subgoal_targets": r(n, h, OBS)}
 
 
 def test_mixture_log_prob_by_hand():
