@@ -38,7 +38,7 @@ PANELS: dict[str, tuple[str, str]] = {
     "action/mse": ("policy mean vs dataset action, squared error", "squared L2 (action units)"),
     "decoder/mse": ("subgoal decoder reconstruction error", "squared L2 (state units)"),
 }
-SKIPPED = {"step", "train_time", "updates_per_s"}
+SKIPPED = {"step", "train_time", "updates_per_s", "threads"}
 # Losses -E[min(exp(alpha A), 100) log pi] whose weights grow as the value function sharpens.
 AWR_LOSSES = {"subgoal/loss", "action/loss", "high_actor/loss", "low_actor/loss"}
 AWR_ACTOR_AGENTS = ("gcivl",)  # their "actor/loss" is AWR too (gciql, qrl, crl: DDPG+BC; gcbc: BC)

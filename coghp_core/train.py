@@ -35,6 +35,7 @@ from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, load_checkpoint
 from coghp_core.data.sampling import GoalSampler
 from coghp_core.errors import ConfigError, Interrupted, RunError, TrainingDiverged
 from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
+from coghp_core.threads import ThreadGovernor, available_cpus
 
 DEFAULT_STEPS = 1_000_000  # the paper's budget
 
@@ -53,7 +54,7 @@ class TrainSpec:
     ckpt_every: int = 5000
     eval_every: int = 0
     eval_episodes: int = 10
-    threads: int | None = None  # None: torch's default for a new run, the run's own on --resume; 0: torch's default
+    threads: int | None = None  # None: 0 for a new run, the run's own on --resume; 0: follow the load (threads.py)
     device: str = "cpu"
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
     tensorboard: bool = True  # TensorBoard event files in the run directory
@@ -306,6 +307,7 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
     evals = MetricsLog(run / "eval.csv", start_step)
     writer = tensorboard_writer(run, start_step) if spec.tensorboard else None
     guard = FiniteGuard(agent.device)
+    governor = ThreadGovernor(available_cpus()) if not spec.threads and agent.device.type == "cpu" else None
     last_good = agent.step if resumed else None
 
     def diverged(step: int, what: str) -> TrainingDiverged:
@@ -340,7 +342,10 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
             while agent.step < spec.steps and not flag.stop:
                 t0 = time.perf_counter()
                 info = agent.update(sampler.sample(cfg.batch_size, np_rng))
-                elapsed += time.perf_counter() - t0
+                seconds = time.perf_counter() - t0
+                elapsed += seconds
+                if governor is not None:
+                    governor.observe(seconds)
                 guard.observe(agent.step, info)
                 bar.update(1)
                 if agent.step % spec.log_every == 0 or agent.step == spec.steps or guard.bad_step:
@@ -352,7 +357,7 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
                     rate = (agent.step - steps_last) / max(now - t_last, 1e-9)
                     t_last, steps_last = now, agent.step
                     row = {"step": agent.step, "train_time": round(elapsed, 3), "updates_per_s": round(rate, 2),
-                           **{k: round(v, 6) for k, v in info.items()}}
+                           "threads": torch.get_num_threads(), **{k: round(v, 6) for k, v in info.items()}}
                     metrics.append(row)
                     if writer is not None:
                         for key, value in row.items():
@@ -410,8 +415,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
     p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off)")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
-    p.add_argument("--threads", type=int, help="torch CPU threads, 0 for torch's default (default: 0); "
-                   "--resume keeps the run's own unless given")
+    p.add_argument("--threads", type=int, help="torch CPU threads; 0 (the default) measures and follows the "
+                   "machine's load, switching between all cores and one as other work comes and goes (not "
+                   "bit-for-bit repeatable: give N for that); --resume keeps the run's own unless given")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (cuda needs a CUDA build of torch)")
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "

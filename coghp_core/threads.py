@@ -1,0 +1,100 @@
+"""Torch CPU thread count that follows the machine's load (`coghp train --threads 0`, the default).
+
+Torch's intra-op threads meet at a barrier after every operator. On a free machine two threads
+beat one; when another process holds a core, the thread that waits for it stalls every operator of
+the update, and two threads run several times slower than one. Which count is faster therefore
+depends on what else runs, and that changes during a long training (a second run starts, a test
+suite runs). The governor measures instead of guessing: it times every update, tries each
+candidate count for a short window, keeps the fastest, and tries again every `probe_every` updates
+or as soon as the current count runs `slowdown` times slower than it did when chosen. A probe
+measures the current count first and drops a candidate after a few updates once it is clearly
+slower, so probing costs a few percent of the updates even when one count is several times slower.
+
+Changing the thread count changes the floating-point summation order of some kernels (updates
+differ at the 1e-6 level), so a run under the governor is not bit-for-bit repeatable; a fixed
+`--threads N` is.
+"""
+from __future__ import annotations
+
+import os
+import statistics
+
+import torch
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask, not the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def candidate_counts(max_threads: int) -> list[int]:
+    """All cores, half of them and one: the counts worth comparing on a shared machine."""
+    return sorted({max_threads, max(1, max_threads // 2), 1}, reverse=True)
+
+
+class ThreadGovernor:
+    """Chooses torch's thread count from measured update times; call `observe` after every update."""
+
+    def __init__(self, max_threads: int, window: int = 20, warmup: int = 2, probe_every: int = 1000,
+                 slowdown: float = 1.5, early_drop: int = 3, set_threads=torch.set_num_threads):
+        self.candidates = candidate_counts(max_threads)
+        self.window, self.warmup, self.probe_every, self.slowdown = window, warmup, probe_every, slowdown
+        self.early_drop = early_drop
+        self._set_threads = set_threads
+        self.chosen_seconds = float("inf")  # median update time of the chosen count when it was chosen
+        self._threads = self.candidates[0]
+        self._start_probe()
+
+    @property
+    def threads(self) -> int:
+        return self._threads
+
+    def _use(self, threads: int) -> None:
+        self._threads = threads
+        self._set_threads(threads)
+        self._times: list[float] = []
+
+    def _start_probe(self) -> None:
+        # The current count first: the others are then compared with it and dropped early.
+        self._probing = [self._threads] + [c for c in self.candidates if c != self._threads]
+        self._results: dict[int, float] | None = {}
+        self._use(self._probing.pop(0))
+
+    def observe(self, seconds: float) -> None:
+        """One update took `seconds` at the current thread count."""
+        self._times.append(seconds)
+        measured = len(self._times) - self.warmup
+        if self._results and measured == self.early_drop:
+            median = statistics.median(self._times[self.warmup:])
+            if median > self.slowdown * min(self._results.values()):
+                self._next_candidate(median)
+            return
+        if measured < self.window:
+            return
+        median = statistics.median(self._times[self.warmup:])
+        if self._results is not None:
+            self._next_candidate(median)
+            return
+        self._since_probe += measured
+        if median > self.slowdown * self.chosen_seconds:
+            self._start_probe()
+            self._next_candidate(median)  # this window already measured the current count
+        elif self._since_probe >= self.probe_every:
+            self._start_probe()
+        else:
+            self._times = self._times[:self.warmup]  # the next window, without a new warm-up
+
+    def _next_candidate(self, median: float) -> None:
+        """Record the count being probed; go on to the next one, or choose the fastest."""
+        self._results[self._threads] = median
+        if self._probing:
+            self._use(self._probing.pop(0))
+            return
+        best = min(self._results, key=self._results.get)
+        self.chosen_seconds = self._results[best]
+        self._results = None
+        self._since_probe = 0
+        self._use(best)
