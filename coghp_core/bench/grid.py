@@ -154,7 +154,7 @@ def _run_local(batch: list[Cell], out: Path, jobs: int, report) -> None:
 
 
 def cell_cpus(suite: Suite) -> int:
-    """CPUs a Ray cell reserves: the suite's torch threads; `threads = 0` (torch's default) reserves one,
+    """CPUs a Ray cell reserves: the suite's torch threads; `threads = 0` (training follows the load) reserves one,
     so that a cluster runs as many cells at once as it has CPUs, not every cell (num_cpus=0 would)."""
     return max(1, int(suite.threads))
 
