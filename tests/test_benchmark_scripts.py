@@ -89,3 +89,28 @@ def test_branch_diagnostic_splits_the_pairs_and_follows_the_bfs_path(tiny_pointm
     assert path[0] == [16.0, 20.0] and path[-1] == [0.0, 20.0]  # task 4: start cell to goal cell
     assert max(abs(a - c) + abs(b - e) for (a, b), (c, e) in zip(path, path[1:])) == 4.0  # one cell per hop
     assert d["H2_cos_task_goal_vs"]["(6, 1)"] == pytest.approx(1.0, abs=1e-5)  # (6, 1) is task 4's goal cell
+
+
+VS_AUTHORS = DEVICE_CHECK.parent / "vs_authors_jax.py"
+
+
+def test_vs_authors_rate_is_total_updates_over_total_time_after_the_governor_probes(tmp_path):
+    sys.path.insert(0, str(VS_AUTHORS.parent))
+    try:
+        from vs_authors_jax import cli_rate
+    finally:
+        sys.path.remove(str(VS_AUTHORS.parent))
+    metrics = tmp_path / "metrics.csv"
+    # Rows every 50 updates; the first two (steps <= 100) are the probes and must not count.
+    rows = [(50, 100.0, 2), (100, 100.0, 2), (150, 10.0, 1), (200, 2.0, 1)]
+    metrics.write_text("step,train_time,updates_per_s,threads\n" + "".join(f"{s},0,{r},{t}\n" for s, r, t in rows))
+    rate, threads = cli_rate(metrics, 50)
+    assert rate == pytest.approx(100 / (50 / 10.0 + 50 / 2.0))  # 3.33/s: time-weighted, not the mean of rates (6)
+    assert threads == 1
+
+
+def test_vs_authors_without_their_code_says_what_to_pass(tmp_path):
+    proc = subprocess.run([sys.executable, str(VS_AUTHORS), "--authors-dir", str(tmp_path), "--jax-python",
+                           sys.executable], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "agents/coghp.py not found: pass their repository's impls folder" in proc.stderr
