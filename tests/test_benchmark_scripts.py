@@ -114,3 +114,30 @@ def test_vs_authors_without_their_code_says_what_to_pass(tmp_path):
                            sys.executable], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "agents/coghp.py not found: pass their repository's impls folder" in proc.stderr
+
+
+COMPARE_DATASETS = DEVICE_CHECK.parent / "compare_datasets.py"
+
+
+def test_compare_datasets_separates_a_shifted_dataset_from_sampling_noise(tmp_path):
+    sys.path.insert(0, str(COMPARE_DATASETS.parent))
+    try:
+        from compare_datasets import half_split_tv, occupancy, tv
+    finally:
+        sys.path.remove(str(COMPARE_DATASETS.parent))
+    rng = np.random.default_rng(0)
+    edges = np.arange(-1.0, 12.0, 1.0)
+    xy = rng.uniform(0, 10, size=(20000, 2))
+    same = rng.uniform(0, 10, size=(20000, 2))
+    shifted = same + np.array([1.5, 0.0])
+    noise = half_split_tv(xy, edges)
+    assert 0 < noise < 0.1
+    assert tv(occupancy(xy, edges), occupancy(same, edges)) < 2 * noise
+    assert tv(occupancy(xy, edges), occupancy(shifted, edges)) == pytest.approx(0.15, abs=0.03)  # 1.5 of 10 units
+    for name, data in (("a", xy), ("b", shifted)):
+        np.savez(tmp_path / f"{name}.npz", observations=data, actions=np.zeros_like(data),
+                 terminals=np.r_[np.zeros(len(data) - 1), 1.0])
+    proc = subprocess.run([sys.executable, str(COMPARE_DATASETS), str(tmp_path / "a.npz"), str(tmp_path / "b.npz")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "occupancy TV between the files 0.1" in proc.stdout
