@@ -112,10 +112,10 @@ def main() -> None:
     if not Path(args.dataset_dir, f"{ENV}.npz").exists():
         raise SystemExit(f"no {ENV}.npz in {args.dataset_dir}: run `coghp datagen --env {ENV} --out DIR` first")
     load = None
+    load_dir = tempfile.TemporaryDirectory()  # the load run's checkpoints go away with it
     if args.busy:
-        load_dir = tempfile.mkdtemp()
         load = subprocess.Popen([*COGHP, "train", "--env", ENV, "--dataset-dir", args.dataset_dir, "--out",
-                                 f"{load_dir}/load", "--steps", "1000000", "--threads", "1", "--eval-every", "0",
+                                 f"{load_dir.name}/load", "--steps", "1000000", "--threads", "1", "--eval-every", "0",
                                  "--no-tensorboard"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(20)  # past its start-up, into steady updates
     results = []
@@ -128,6 +128,7 @@ def main() -> None:
         if load is not None:
             load.terminate()
             load.wait()
+        load_dir.cleanup()
     stamp = dict(busy=args.busy, time=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), load_1min=os.getloadavg()[0])
     theirs = statistics.median(r["updates_per_s"] for r in results if r["side"] == "theirs")
     print("| side | preset | threads | updates/s | vs theirs |\n| --- | --- | --- | --- | --- |")

@@ -1,4 +1,5 @@
 """The benchmark scripts run (tiny sizes on the CPU); their numbers are not asserted, their checks are."""
+import importlib.util
 import json
 import re
 import subprocess
@@ -10,6 +11,14 @@ import numpy as np
 import torch
 
 DEVICE_CHECK = Path(__file__).resolve().parents[1] / "benchmarks" / "device_check.py"
+
+
+def benchmark_module(name: str):
+    """Import benchmarks/NAME.py (the folder is not a package) without touching sys.path."""
+    spec = importlib.util.spec_from_file_location(name, DEVICE_CHECK.parent / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_device_check_on_the_cpu_agrees_with_itself_and_reports_every_row(tmp_path):
@@ -95,11 +104,7 @@ VS_AUTHORS = DEVICE_CHECK.parent / "vs_authors_jax.py"
 
 
 def test_vs_authors_rate_is_total_updates_over_total_time_after_the_governor_probes(tmp_path):
-    sys.path.insert(0, str(VS_AUTHORS.parent))
-    try:
-        from vs_authors_jax import cli_rate
-    finally:
-        sys.path.remove(str(VS_AUTHORS.parent))
+    cli_rate = benchmark_module("vs_authors_jax").cli_rate
     metrics = tmp_path / "metrics.csv"
     # Rows every 50 updates; the first two (steps <= 100) are the probes and must not count.
     rows = [(50, 100.0, 2), (100, 100.0, 2), (150, 10.0, 1), (200, 2.0, 1)]
@@ -120,11 +125,8 @@ COMPARE_DATASETS = DEVICE_CHECK.parent / "compare_datasets.py"
 
 
 def test_compare_datasets_separates_a_shifted_dataset_from_sampling_noise(tmp_path):
-    sys.path.insert(0, str(COMPARE_DATASETS.parent))
-    try:
-        from compare_datasets import half_split_tv, occupancy, tv
-    finally:
-        sys.path.remove(str(COMPARE_DATASETS.parent))
+    cmp = benchmark_module("compare_datasets")
+    half_split_tv, occupancy, tv = cmp.half_split_tv, cmp.occupancy, cmp.tv
     rng = np.random.default_rng(0)
     edges = np.arange(-1.0, 12.0, 1.0)
     xy = rng.uniform(0, 10, size=(20000, 2))
