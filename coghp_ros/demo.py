@@ -183,7 +183,9 @@ def run(args: argparse.Namespace) -> int:
     lines: list[str] = []
     with tempfile.TemporaryDirectory(prefix="coghp-demo-") as tmp:
         policy_log, sim_log = Path(tmp) / "policy_node.log", Path(tmp) / "sim_node.log"
-        previous_term = signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM: stop cleanly too
+        # Ctrl-C and SIGTERM stop cleanly, also when SIGINT came in ignored (a background job of a
+        # non-interactive shell starts so, and Python then never raises KeyboardInterrupt).
+        previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
         procs: list[subprocess.Popen] = []
         echo: threading.Thread | None = None
         try:
@@ -226,7 +228,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for proc in procs:
                 _stop(proc)
-            signal.signal(signal.SIGTERM, previous_term)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     if not any(line.startswith("summary:") for line in lines):
         raise CoGHPError("sim_node finished without a summary")
     _print_recording(rrd)

@@ -357,8 +357,10 @@ def test_demo_ctrl_c_stops_both_nodes_and_keeps_the_recording(ros_env, tiny_poli
     rrd = tmp_path / "interrupted.rrd"
     code = ("import argparse, sys; from coghp_ros import demo; p = argparse.ArgumentParser(); "
             "demo.add_arguments(p); sys.exit(demo.run(p.parse_args(sys.argv[1:])))")
-    proc = subprocess.Popen([sys.executable, "-c", code, "--policy", str(tiny_policy), "--rrd", str(rrd),
-                             "--domain-id", ros_env["ROS_DOMAIN_ID"]],
+    # Started with SIGINT ignored, as a non-interactive shell starts a background job (CI runners do):
+    # Python then raises no KeyboardInterrupt unless the demo installs its own handler.
+    proc = subprocess.Popen(["bash", "-c", 'trap "" INT; exec "$@"', "demo", sys.executable, "-c", code,
+                             "--policy", str(tiny_policy), "--rrd", str(rrd), "--domain-id", ros_env["ROS_DOMAIN_ID"]],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         # Wait until the loop runs (the simulation only records once the policy is connected).
