@@ -104,6 +104,26 @@ def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, co
     return sec, ref_sec, first
 
 
+def update_flops(preset: dict, obs_dim: int, action_dim: int) -> int:
+    """Floating-point operations of one fp32 update (matmuls, forward and backward), as torch counts them."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    cfg = CoGHPConfig(**preset, precision="fp32")
+    sampler = GoalSampler(synthetic_dataset(obs_dim, action_dim, n=20_000),
+                          GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
+    agent = CoGHPAgent(obs_dim, action_dim, cfg)
+    batch = sampler.sample(cfg.batch_size, np.random.default_rng(0))
+    with FlopCounterMode(display=False) as counter:
+        agent.update(batch)
+    return counter.get_total_flops()
+
+
+def matmul_peak(dtype: torch.dtype, iters: int) -> float:
+    """FLOP/s of this CPU's matmul at the update's typical shape: (1024 x 512) @ (512 x 512)."""
+    a, w = torch.randn(1024, 512, dtype=dtype), torch.randn(512, 512, dtype=dtype)
+    return 2 * 1024 * 512 * 512 / timed(lambda: a @ w, max(iters, 50), warmup=10)
+
+
 def eval_speed(episodes: int) -> tuple[float, float]:
     from coghp_core.envs import make_env
     from coghp_core.evaluate import agent_act_fn, run_task
@@ -197,7 +217,7 @@ def main() -> None:
     p.add_argument("--gelu-variants", action="store_true",
                    help="also time the pointmaze update with the tanh-approximate GELU (gelu=tanh, the JAX "
                         "reference's; the default is the exact erf GELU)")
-    p.add_argument("--skip", default="", help="comma-separated sections to skip: updates, eval, latency")
+    p.add_argument("--skip", default="", help="comma-separated sections to skip: updates, eval, latency, roofline")
     p.add_argument("--out", help="write the markdown table here")
     args = p.parse_args()
     skip = set(filter(None, args.skip.split(",")))
@@ -219,6 +239,16 @@ def main() -> None:
             rows.append((name, label, 1 / sec, sec / ref_sec, ref_sec, first))
             print(f"{name:28s} {label:16s} {1 / sec:7.1f} updates/s  {sec / ref_sec:5.1f} ref units "
                   f"(ref {ref_sec * 1e3:.1f} ms, first call {first:.1f} s)", flush=True)
+    roofline = []
+    if "roofline" not in skip:  # the update's matmul FLOPs over this CPU's matmul speed: no update beats it
+        peaks = {"fp32": matmul_peak(torch.float32, args.iters), "bf16": matmul_peak(torch.bfloat16, args.iters)}
+        for name, preset, obs_dim, act_dim in (("pointmaze (H=1, f=32)", POINTMAZE, 2, 2),
+                                              ("antmaze-giant (H=2, f=128)", ANTMAZE_GIANT, 29, 8)):
+            flops = update_flops(preset, obs_dim, act_dim)
+            roofline.append((name, flops, peaks))
+            print(f"{name:28s} {flops / 1e9:.2f} GFLOP per update; matmul ceiling "
+                  + ", ".join(f"{k} {v / 1e9:.0f} GFLOP/s = {v / flops:.1f} updates/s" for k, v in peaks.items()),
+                  flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     batched, single = eval_speed(args.eval_episodes) if "eval" not in skip else (float("nan"), float("nan"))
     lat = runtime_latency(args.latency_samples) if "latency" not in skip else {"_policy": "-"}
@@ -230,6 +260,13 @@ def main() -> None:
              "| update | mode | updates/s | cost (ref units) | ref unit (ms) | first call (s) |",
              "| --- | --- | --- | --- | --- | --- |"]
     lines += [f"| {n} | {m} | {u:.1f} | {c:.1f} | {r * 1e3:.1f} | {f:.1f} |" for n, m, u, c, r, f in rows]
+    if roofline:
+        lines += ["", "Matmul ceiling: the update's FLOPs (torch's counter, fp32, forward and backward) over the "
+                  "matmul speed of this CPU at (1024 x 512) @ (512 x 512):", "",
+                  "| update | GFLOP per update | fp32 matmul GFLOP/s | fp32 ceiling (updates/s) | bf16 matmul GFLOP/s "
+                  "| bf16 ceiling (updates/s) |", "| --- | --- | --- | --- | --- | --- |"]
+        lines += [f"| {n} | {f / 1e9:.2f} | {pk['fp32'] / 1e9:.0f} | {pk['fp32'] / f:.1f} | {pk['bf16'] / 1e9:.0f} "
+                  f"| {pk['bf16'] / f:.1f} |" for n, f, pk in roofline]
     lines += ["", f"Peak resident memory of the process: {peak_mb:.0f} MB", "",
               f"Evaluation, {args.eval_episodes} pointmaze episodes of task 1 (random-init CoGHP, 1000-step episodes): "
               f"batched {batched:.2f} episodes/s, one at a time {single:.2f} episodes/s ({batched / single:.1f}x)", "",
