@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,13 +25,12 @@ from coghp_core.runtime import Policy
 from coghp_core.train import TrainSpec, make_config, train
 from coghp_ros import demo
 from sim_bridge.sim import Simulation
-from test_sim_node import rrd_by_episode
+from recordings import rerun_cli, rrd_by_episode
 
 ANT = "antmaze-medium-navigate-v0"
 OBS, ACT = 29, 8  # ant qpos (15) + qvel (14); 8 joint torques
 EPISODES, EPISODE_STEPS = 2, 200
 SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 32}
-RERUN = str(Path(sys.executable).with_name("rerun"))
 
 
 @pytest.fixture(scope="session")
@@ -318,8 +315,7 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
         assert f"episode {task}/5 task {task}: failure after {steps} steps" in out
     assert "summary: 0/5 episodes succeeded (0.0%)" in out
 
-    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
-    subprocess.run([RERUN, "rrd", "verify", str(rrd)], check=True, capture_output=True)
+    rerun_cli("rrd", "verify", str(rrd))
     policy = Policy.load(ant_policy, num_threads=1)
     actions = rrd_by_episode(rrd, "/action", "Scalars:scalars")
     agents = rrd_by_episode(rrd, "/world/agent", "Arrows3D:origins")
@@ -370,8 +366,7 @@ def test_policy_node_recording_draws_the_ant_in_the_xy_plane(ant_policy, tiny_an
         outs.append(out)
         rec.log(obs, goal, out.action, out.subgoals)
     rec.close()
-    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
-    subprocess.run([RERUN, "rrd", "verify", str(tmp_path / "node.rrd")], check=True, capture_output=True)
+    rerun_cli("rrd", "verify", str(tmp_path / "node.rrd"))
     agents = rrd_by_episode(tmp_path / "node.rrd", "/world/agent", "Arrows3D:origins")
     chains = rrd_by_episode(tmp_path / "node.rrd", "/world/subgoals", "Points3D:positions")
     goals = rrd_by_episode(tmp_path / "node.rrd", "/world/goal", "Points3D:positions")

@@ -8,11 +8,9 @@ from __future__ import annotations
 import argparse
 import io
 import os
-import re
 import shutil
 import subprocess
 import sys
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -24,12 +22,10 @@ from coghp_ros import demo
 from coghp_ros.world import cube_positions, gripper_positions
 from coghp_core.envs import episode_seed
 from sim_bridge.sim import Simulation
-from test_sim_node import rrd_by_episode
+from recordings import rrd_by_episode, rrd_print_rows
 
 CUBE = "cube-single-noisy-v0"
-RERUN = str(Path(sys.executable).with_name("rerun"))
 REPO = Path(__file__).resolve().parents[1]
-CHUNK = re.compile(r"^Chunk\(\S+\) with (\d+) rows .* - (\S+) - data columns: \[(.*)\]$")
 
 
 @pytest.fixture(scope="module")
@@ -44,19 +40,6 @@ def cube_policy(tmp_path_factory) -> Path:
     run = train(TrainSpec(env_name=CUBE, steps=2, dataset_dir=str(out / "data"), out=str(out / "run"),
                           overrides=small, log_every=10, ckpt_every=10, threads=1), show_progress=False)
     return export(run, out / "policy")
-
-
-def rrd_print_rows(path: Path) -> Counter:
-    """Rows per (entity, archetype) as the `rerun rrd print` command reports them."""
-    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
-    text = subprocess.run([RERUN, "rrd", "print", str(path)], check=True, capture_output=True, text=True).stdout
-    rows: Counter = Counter()
-    for line in text.splitlines():
-        m = CHUNK.match(line)
-        if m:
-            for archetype in {c.split(":")[0] for c in m.group(3).split()}:
-                rows[(m.group(2), archetype)] += int(m.group(1))
-    return rows
 
 
 def test_demo_runs_the_arm_and_records_the_robot(ros_env, cube_policy, tmp_path, capsys, monkeypatch):

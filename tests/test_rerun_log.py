@@ -1,39 +1,15 @@
 """The Rerun recorder: write a recording of real sim steps, read it back with Rerun's own readers."""
 from __future__ import annotations
 
-import re
-import subprocess
-import sys
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from coghp_ros.rerun_log import RunRecorder, chain_points, subgoal_colors
+from recordings import rerun_cli, rrd_print_rows
 from sim_bridge.sim import Simulation
 
-RERUN = str(Path(sys.executable).with_name("rerun"))
-CHUNK_LINE = re.compile(r"^Chunk\(\S+\) with (\d+) rows .* - (\S+) - data columns: \[(.*)\]$")
-
-
-def rerun_cli(*args: str) -> str:
-    """The `rerun` binary, with its usage analytics switched off first (it is on by default)."""
-    subprocess.run([RERUN, "analytics", "disable"], check=True, capture_output=True)
-    out = subprocess.run([RERUN, *args], check=True, capture_output=True, text=True)
-    return out.stdout
-
-
-def rrd_rows(path: Path) -> Counter:
-    """Rows per (entity, archetype) of the recording's data store, as `rerun rrd print` reports them."""
-    rows: Counter = Counter()
-    for line in rerun_cli("rrd", "print", str(path)).splitlines():
-        m = CHUNK_LINE.match(line)
-        if m:
-            archetypes = {c.split(":")[0] for c in m.group(3).split()}
-            for a in archetypes:
-                rows[(m.group(2), a)] += int(m.group(1))
-    return rows
 
 
 def rrd_column(path: Path, entity: str, column: str, blueprint: bool = False) -> list:
@@ -123,7 +99,7 @@ def test_rrd_verifies_and_has_a_default_blueprint(recording):
 
 def test_entities_and_counts(recording):
     path, facts = recording
-    rows = rrd_rows(path)
+    rows = rrd_print_rows(path)
     steps = facts["steps"]
     assert steps == 25 + 12
     assert rows[("/world/scene", "Boxes3D")] == 1
@@ -201,7 +177,7 @@ def test_cube_recording_draws_the_arm_the_cube_and_both_chains(cube_recording):
     from coghp_ros.world import cube_positions, gripper_positions
 
     path, f = cube_recording
-    rows = rrd_rows(path)
+    rows = rrd_print_rows(path)
     assert rows[("/camera", "EncodedImage")] == 3 and rows[("/world/table", "Boxes3D")] == 1
     assert rows[("/world/object", "Boxes3D")] == rows[("/world/agent", "Points3D")] == 4
     views = rrd_column(path, "/view/", "ViewBlueprint:class_identifier", blueprint=True)
@@ -266,7 +242,7 @@ def test_ant_is_an_arrow_along_its_heading_with_named_joint_channels(ant_recordi
     from coghp_ros.rerun_log import ANT_ARROW_LENGTH
 
     path, f = ant_recording
-    rows = rrd_rows(path)
+    rows = rrd_print_rows(path)
     assert rows[("/world/agent", "Arrows3D")] == 15 and ("/world/agent", "Points3D") not in rows
     vectors = np.array([v[0] for v in rrd_column(path, "/world/agent", "Arrows3D:vectors")])
     np.testing.assert_allclose(vectors[:, :2] / ANT_ARROW_LENGTH, f["headings"], atol=1e-4)

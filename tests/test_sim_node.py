@@ -5,7 +5,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from std_srvs.srv import Trigger
 
 from coghp_ros.messages import subgoals_to_msg
 from coghp_core.envs import episode_seed
+from recordings import rrd_by_episode, rrd_rows
 from sim_bridge.sim import Simulation
 
 SIM_NODE = str(Path(sys.executable).with_name("sim_node"))
@@ -129,17 +129,6 @@ def procs():
         if p.poll() is None:
             p.kill()
             p.wait(timeout=10)
-
-
-def rrd_rows(path: Path) -> Counter:
-    from rerun.chunk import RrdReader
-
-    rows: Counter = Counter()
-    for chunk in RrdReader(path).stream():
-        names = chunk.to_record_batch().schema.names
-        for archetype in {n.split(":")[0] for n in names if ":" in n}:
-            rows[(chunk.entity_path, archetype)] += chunk.num_rows
-    return rows
 
 
 def test_lockstep_episode_matches_the_plain_simulation(ros_env, procs, tmp_path):
@@ -287,21 +276,6 @@ def coghp_eval_traces(policy_dir: Path, seed: int, steps: int) -> dict[int, dict
     finally:
         torch.set_num_threads(threads)
     return traces
-
-
-def rrd_by_episode(path: Path, entity: str, column: str) -> dict[int, list[tuple[int, list]]]:
-    """{episode: [(step, value), ...]} of one column, steps ascending."""
-    from rerun.chunk import RrdReader
-
-    out: dict[int, list] = {}
-    for chunk in RrdReader(path).stream():
-        if chunk.entity_path == entity:
-            b = chunk.to_record_batch()
-            if column in b.schema.names:
-                for e, s, v in zip(b.column("episode").to_pylist(), b.column("step").to_pylist(),
-                                   b.column(column).to_pylist(), strict=True):
-                    out.setdefault(e, []).append((s, v))
-    return {e: sorted(v, key=lambda sv: sv[0]) for e, v in out.items()}
 
 
 def test_demo_closed_loop_replays_coghp_eval_step_for_step(ros_env, tiny_policy, tmp_path, capsys):
