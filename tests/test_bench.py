@@ -114,8 +114,12 @@ agent = "gcivl"
         overall = scores[(c.method.label, c.seed)]
         path = c.result_path(out)
         path.parent.mkdir(parents=True)
-        path.write_text(json.dumps({"cell_key": c.key(), "overall": overall, "tasks": {}, "step": 10}))
-    md, res, _ = bench.format_tables(suite, out)
+        path.write_text(json.dumps({"cell_key": c.key(), "overall": overall, "tasks": {"1": overall, "4": 0.25},
+                                    "step": 10, "train_time_s": 4.0, "wall_time_s": 6.5}))
+    md, res, per_cell = bench.format_tables(suite, out)
+    # Per cell: success per task, wall time and the mean training rate (10 steps in 4 s).
+    assert f"| {ENV} | CoGHP | 1 | 60.0 | 60 | – | – | 25 | – | 6.5 | 2.50 |" in md
+    assert next(csv.DictReader(per_cell.splitlines()))["updates_per_s"] == "2.50"
     assert f"| {ENV} | 60 ± 10 | 20 ± 0 |" in md
     assert "| pointmaze-large-navigate-v0 | – | – |" in md
     assert "| CoGHP | GCIVL |" in md and f"| {ENV} | 99 | 63 |" in md  # the paper's row
