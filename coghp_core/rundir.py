@@ -35,20 +35,24 @@ def clear_run(run: Path) -> None:
 
 
 class RunLock:
-    """Exclusive lock on a run directory for one `coghp train`; a second writer gets a one-line RunError."""
+    """Exclusive lock on a run directory for one `coghp train`; a second writer gets a one-line RunError.
 
-    def __init__(self, run: Path):
-        self.run, self._file = run, None
+    `path` names another lock file (a bench cell locks a file beside its run directory, which a fresh
+    cell deletes) and `holder` the kind of process in the message.
+    """
+
+    def __init__(self, run: Path, path: Path | None = None, holder: str = "coghp train"):
+        self.run, self.path, self.holder, self._file = run, path or run / LOCK_NAME, holder, None
 
     def __enter__(self) -> "RunLock":
-        f = open(self.run / LOCK_NAME, "a+")
+        f = open(self.path, "a+")
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             f.seek(0)
-            holder = f.read().strip() or "unknown"
+            pid = f.read().strip() or "unknown"
             f.close()
-            raise RunError(f"{self.run} is in use by another coghp train (pid {holder}); wait for it to end "
+            raise RunError(f"{self.run} is in use by another {self.holder} (pid {pid}); wait for it to end "
                            "or pass another --out") from None
         f.seek(0)
         f.truncate()

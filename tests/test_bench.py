@@ -94,6 +94,40 @@ def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, 
     assert "--resume" not in bench.cell_commands(gcbc6, out)[0]
 
 
+def test_a_cell_running_in_another_bench_is_skipped_not_wiped(tmp_path, monkeypatch, capsys):
+    """Two `coghp bench` processes on one suite share its cells: the second skips a locked cell and
+    leaves its (not yet resumable) run directory alone, and runs the free one."""
+    from coghp_core.bench.grid import CELL_LOCK_SUFFIX
+    from coghp_core.rundir import RunLock
+
+    (tmp_path / "s.toml").write_text(suite_text(tmp_path / "data").replace("seeds = [0]", "seeds = [0, 1]"))
+    suite, out = bench.load_suite(tmp_path / "s.toml"), tmp_path / "out"
+    busy = next(c for c in bench.cells(suite) if c.method.label == "GCBC" and c.seed == 0)
+    run = busy.run_dir(out)
+    run.mkdir(parents=True)
+    (run / "metrics.csv").write_text("step\n1\n")  # a fresh run before its first checkpoint
+    launched = []
+
+    def fake_run(cell, out_, run_):  # what runs under the lock: the cell's processes
+        launched.append(cell.seed)
+        result = {"cell_key": cell.key(), "overall": 0.5, "tasks": {}, "step": 4, "wall_time_s": 1.0}
+        cell.result_path(out_).parent.mkdir(parents=True, exist_ok=True)
+        cell.result_path(out_).write_text(json.dumps(result))
+        return result
+
+    monkeypatch.setattr(bench.grid, "_run_cell_locked", fake_run)
+    only_gcbc = bench.load_suite(tmp_path / "s.toml")
+    only_gcbc.methods = [m for m in only_gcbc.methods if m.label == "GCBC"]
+    with RunLock(run, path=run.with_name(run.name + CELL_LOCK_SUFFIX), holder="coghp bench"):
+        done, errors = bench.run_grid(only_gcbc, out)
+    assert launched == [1] and [c.seed for c in done] == [1] and errors == []
+    assert (run / "metrics.csv").read_text() == "step\n1\n"
+    assert f"skipped {ENV} GCBC seed 0: " in capsys.readouterr().out
+    # Once the other process is gone the cell runs here.
+    bench.run_grid(only_gcbc, out)
+    assert launched == [1, 0]
+
+
 def test_table_numbers_are_mean_and_sample_std_over_seeds(tmp_path):
     (tmp_path / "s.toml").write_text(f"""
 name = "fake"

@@ -11,10 +11,11 @@ Each cell runs `coghp train` (with periodic evaluation for the learning curves) 
 `coghp eval --json` in its own process, at most --jobs at a time (or as Ray tasks with --ray
 ADDRESS; the workers must see the same file system and repository). A cell is finished when its
 `result.json` holds the cell's exact spec; finished cells are skipped, and an interrupted cell
-resumes from its checkpoint (`coghp train --resume`). Cells train in fp32 unless the method's
-overrides set `precision` (not `coghp train`'s machine-dependent auto), so results do not depend
-on the CPU that ran them. After the grid, OUT/results.md (rows:
-datasets, columns: methods, mean +- std over seeds of the success rate in %), OUT/results.csv,
+resumes from its checkpoint (`coghp train --resume`). Each cell is locked while it runs, so a
+second `coghp bench` on the same suite (another core freed up) skips the cells the first is running.
+Cells train in fp32 unless the method's overrides set `precision` (not `coghp train`'s
+machine-dependent auto), so results do not depend on the CPU that ran them. After the grid,
+OUT/results.md (rows: datasets, columns: methods, mean +- std over seeds of the success rate in %), OUT/results.csv,
 OUT/cells.csv and OUT/curves_<env>.png are (re)written from whatever cells are finished.
 
 Modules: `suite` (the TOML file, its cells and when one is finished), `grid` (running cells locally

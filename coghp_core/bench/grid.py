@@ -2,6 +2,7 @@
 --jobs at a time locally or as Ray tasks; finished cells are skipped, interrupted ones resume."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -15,7 +16,10 @@ from typing import Any
 
 from coghp_core.bench.suite import Cell, Suite, cells, finished, slug, train_key
 from coghp_core.checkpoint import write_json
-from coghp_core.errors import ConfigError
+from coghp_core.errors import ConfigError, RunError
+from coghp_core.rundir import RunLock
+
+CELL_LOCK_SUFFIX = ".cell.lock"
 
 
 def coghp_cmd(*args: str) -> list[str]:
@@ -57,9 +61,28 @@ def cell_commands(cell: Cell, out: Path) -> list[list[str]]:
     return cmds
 
 
+class CellBusy(RunError):
+    """Another bench process is running this cell."""
+
+
 def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
-    """Run a cell's processes; returns its result (also written to its result file)."""
+    """Run a cell's processes; returns its result (also written to its result file).
+
+    The cell is locked for the whole time (a file beside its run directory, since a fresh cell clears
+    that directory): a second `coghp bench` on the same suite skips it instead of wiping a live run.
+    """
     run = cell.run_dir(out)
+    run.parent.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(RunLock(run, path=run.with_name(run.name + CELL_LOCK_SUFFIX), holder="coghp bench"))
+        except RunError as exc:
+            raise CellBusy(str(exc)) from None
+        done = finished(cell, out)  # by another bench process since this one listed its cells
+        return done if done is not None else _run_cell_locked(cell, out, run)
+
+
+def _run_cell_locked(cell: Cell, out: Path, run: Path) -> dict[str, Any]:
     cmds = cell_commands(cell, out)
     if cell.trains and "--resume" not in cmds[0]:  # a fresh run: nothing stale may remain
         _clear_run(run)
@@ -122,7 +145,9 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
         if not batch:
             continue
         def report(c: Cell, res) -> None:
-            if isinstance(res, Exception):
+            if isinstance(res, CellBusy):
+                echo(f"skipped {c.env} {c.method.label} seed {c.seed}: {res}")
+            elif isinstance(res, Exception):
                 errors.append(str(res))
                 echo(f"FAILED {c.env} {c.method.label} seed {c.seed}: {res}")
             else:
