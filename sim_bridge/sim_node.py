@@ -37,6 +37,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
@@ -47,7 +48,7 @@ from coghp_core.errors import CoGHPError
 from coghp_ros import interfaces as io
 from coghp_ros.interfaces import GOAL_QOS, STREAM_QOS
 from coghp_ros.messages import STATE_DIM_LABEL, InvalidMessage, subgoals_from_msg, vector_to_msg
-from coghp_ros.params import descriptor, init_error, unknown_overrides, usage, wants_help
+from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
 from sim_bridge.chains import ChainMatcher, Match
 from sim_bridge.episodes import EpisodeResult, EpisodeSchedule, summary_line
 from sim_bridge.odometry import body_twist, odometry_msg, transforms
@@ -392,17 +393,21 @@ def main(args: list[str] | None = None) -> int:
         print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
         return 0
     try:
-        rclpy.init(args=args)
+        # Own signal handling (as policy_node): rclpy's handler shuts the context down under a running
+        # spin_once, which then fails creating its wait timer (an RCLError, exit 1) instead of ending.
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
         print(init_error(NODE_NAME, exc), file=sys.stderr)
         return 2
+    signals = StopSignals()
     node: SimNode | None = None
     code = 0
     try:
         node = SimNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not node.finished:
+        signals.spinning()
+        while not node.finished and not signals.requested:
             executor.spin_once(timeout_sec=0.1)
         for _ in range(4):  # take what is already queued (the last subgoal chains) before closing
             executor.spin_once(timeout_sec=0.05)

@@ -222,7 +222,7 @@ def test_realtime_steps_on_its_own_and_zeroes_a_stale_action(ros_env, procs, tmp
         _, err = proc.communicate(timeout=30)
     finally:
         client.close()
-    assert proc.returncode == 0 and "Traceback" not in err
+    assert proc.returncode == 0 and "Traceback" not in err, err[-1200:]
     from rerun.chunk import RrdReader
 
     applied = [a for chunk in RrdReader(rrd).stream() if chunk.entity_path == "/action"
