@@ -82,14 +82,20 @@ def synthetic_dataset(obs_dim: int, action_dim: int, n: int = 200_000) -> dict[s
             "actions": rng.uniform(-1, 1, (n, action_dim)).astype(np.float32), "terminals": term}
 
 
+def agent_and_sampler(preset: dict, obs_dim: int, action_dim: int, precision: str, device: str = "cpu",
+                      n: int = 200_000) -> tuple[CoGHPConfig, GoalSampler, CoGHPAgent]:
+    """A fresh CoGHP agent for `preset` and a goal sampler over a synthetic dataset of n transitions."""
+    cfg = CoGHPConfig(**preset, precision=precision)
+    sampler = GoalSampler(synthetic_dataset(obs_dim, action_dim, n),
+                          GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
+    return cfg, sampler, CoGHPAgent(obs_dim, action_dim, cfg, device=device)
+
+
 def coghp_update(preset: dict, obs_dim: int, action_dim: int, precision: str, compile_: bool, iters: int,
                  device: str, ref=None) -> tuple[float, float] | tuple[float, float, float]:
     """(median seconds per update, first call's seconds), or with `ref` (a reference step) the
     update's and the reference's medians measured interleaved, and the first call."""
-    cfg = CoGHPConfig(**preset, precision=precision)
-    ds = synthetic_dataset(obs_dim, action_dim)
-    sampler = GoalSampler(ds, GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
-    agent = CoGHPAgent(obs_dim, action_dim, cfg, device=device)
+    cfg, sampler, agent = agent_and_sampler(preset, obs_dim, action_dim, precision, device)
     if compile_:
         agent.value_loss = torch.compile(agent.value_loss)
         agent.actor_loss = torch.compile(agent.actor_loss)
@@ -108,10 +114,7 @@ def update_flops(preset: dict, obs_dim: int, action_dim: int) -> int:
     """Floating-point operations of one fp32 update (matmuls, forward and backward), as torch counts them."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    cfg = CoGHPConfig(**preset, precision="fp32")
-    sampler = GoalSampler(synthetic_dataset(obs_dim, action_dim, n=20_000),
-                          GoalSampling(num_subgoals=cfg.num_subgoals, subgoal_steps=cfg.subgoal_steps))
-    agent = CoGHPAgent(obs_dim, action_dim, cfg)
+    cfg, sampler, agent = agent_and_sampler(preset, obs_dim, action_dim, "fp32", n=20_000)
     batch = sampler.sample(cfg.batch_size, np.random.default_rng(0))
     with FlopCounterMode(display=False) as counter:
         agent.update(batch)

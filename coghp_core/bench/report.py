@@ -84,20 +84,20 @@ def format_tables(suite: Suite, out: Path, command: str | None = None) -> tuple[
     cell_csv = csv.writer(cell_buf)
     cell_csv.writerow(["env", "method", "seed", "step", "overall", "task1", "task2", "task3", "task4", "task5",
                        "train_time_s", "wall_time_s", "updates_per_s"])
-    cell_lines = ["", "Per cell (success in %; updates/s = steps over the training time in metrics.csv):", "",
-                  "| Dataset | Method | Seed | Overall | Task 1 | Task 2 | Task 3 | Task 4 | Task 5 | Wall time (s) "
-                  "| Updates/s |", "| --- |" + " --- |" * 10]
+    cell_rows = []
     for (env, label), got in table.items():
         for seed, r in sorted(got):
             tasks = [r["tasks"].get(str(t), "") for t in range(1, 6)]
             rate = updates_per_s(r)
             cell_csv.writerow([env, label, seed, r.get("step"), r["overall"], *tasks, r.get("train_time_s", ""),
                                r.get("wall_time_s", ""), "" if rate is None else f"{rate:.2f}"])
-            cell_lines.append(f"| {env} | {label} | {seed} | {100 * r['overall']:.1f} | "
+            cell_rows.append(f"| {env} | {label} | {seed} | {100 * r['overall']:.1f} | "
                               + " | ".join("–" if t == "" else f"{100 * t:.0f}" for t in tasks)
                               + f" | {r.get('wall_time_s', '–')} | {'–' if rate is None else f'{rate:.2f}'} |")
-    if len(cell_lines) > 4:
-        lines += cell_lines
+    if cell_rows:
+        lines += ["", "Per cell (success in %; updates/s = steps over the training time in metrics.csv):", "",
+                  "| Dataset | Method | Seed | Overall | Task 1 | Task 2 | Task 3 | Task 4 | Task 5 | Wall time (s) "
+                  "| Updates/s |", "| --- |" + " --- |" * 10, *cell_rows]
     return "\n".join(lines) + "\n", res_buf.getvalue(), cell_buf.getvalue()
 
 
