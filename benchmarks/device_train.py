@@ -31,7 +31,10 @@ def coghp(*args: str) -> list[str]:
 def ensure_dataset(env: str, dataset_dir: Path, expert: str | None) -> None:
     if (dataset_dir / f"{env}.npz").exists():
         return
-    cmd = coghp("datagen", "--env", env, "--out", str(dataset_dir), *(["--expert", expert] if expert else []))
+    # The lent machine's cores collect side by side: another sample of the same procedure than the
+    # single-stream files of `coghp datagen` here (its --workers), not the same bytes.
+    cmd = coghp("datagen", "--env", env, "--out", str(dataset_dir), "--workers", str(os.cpu_count() or 1),
+                *(["--expert", expert] if expert else []))
     print("generating the dataset:", " ".join(cmd[2:]), flush=True)
     subprocess.run(cmd, check=True)
 

@@ -327,3 +327,42 @@ def test_antmaze_explore_uses_random_directions(tmp_path: Path, random_ant_exper
     for start in (0, 10, 20):
         assert np.allclose(directions[start:start + 10], directions[start])
     assert not np.allclose(directions[0], directions[10])
+
+
+# --- several worker processes (--workers) ----------------------------------------------------------
+
+
+def _episode_observations(path: Path) -> list[np.ndarray]:
+    data = np.load(path)
+    return np.split(data["observations"], np.flatnonzero(data["terminals"])[:-1] + 1)
+
+
+def test_workers_collect_consecutive_shards_each_seeded_from_seed_and_index(tmp_path: Path) -> None:
+    kw = dict(show_progress=False, max_episode_steps=150)
+    stats: dict[str, float] = {}
+    # 2 train + 1 validation episode in 2 shards: shard 0 collects episodes 0 and 1, shard 1 episode 2.
+    train, val = gen.generate(NAV, tmp_path / "two", episodes=2, seed=5, workers=2, stats=stats, **kw)
+    train_eps, val_eps = _episode_observations(train), _episode_observations(val)
+    assert len(train_eps) == 2 and len(val_eps) == 1
+    # Each shard is the single stream of its own seed: the same episodes as one process with that seed.
+    shard0 = [_episode_observations(p)[0]
+              for p in gen.generate(NAV, tmp_path / "s0", episodes=1, seed=gen.shard_seed(5, 0), **kw)]
+    shard1, _ = gen.generate(NAV, tmp_path / "s1", episodes=1, seed=gen.shard_seed(5, 1), **kw)
+    assert np.array_equal(train_eps[0], shard0[0]) and np.array_equal(train_eps[1], shard0[1])
+    assert np.array_equal(val_eps[0], _episode_observations(shard1)[0])
+    assert not np.array_equal(shard0[0], val_eps[0])  # the shards' streams differ
+    assert stats["episodes"] == 3 and stats["goals_per_episode"] == stats["goals_reached"] / 3
+    again, _ = gen.generate(NAV, tmp_path / "again", episodes=2, seed=5, workers=2, **kw)
+    assert again.read_bytes() == train.read_bytes()  # same seed and workers, same bytes
+
+
+def test_a_worker_error_reaches_the_caller_and_nothing_is_written(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="--expert experts/ant"):  # raised in a worker process
+        gen.generate(ANT, tmp_path, episodes=2, workers=2, show_progress=False, max_episode_steps=20)
+    assert _files(tmp_path) == []
+
+
+def test_cli_rejects_zero_workers_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture, datagen_cli) -> None:
+    assert datagen_cli(["datagen", "--env", NAV, "--out", str(tmp_path), "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--workers must be at least 1" in err and "\n" not in err

@@ -6,17 +6,22 @@ datasets use OGBench's scripted oracles (PlanOracle for play, MarkovOracle for n
 deterministic for a given seed. antmaze datasets are collected by a locomotion expert (`--expert`,
 e.g. the shipped experts/ant) walking toward the BFS oracle's subgoal, with N(0, 0.2) action noise
 (explore: random directions every 10 steps, noise 1.0). Manipulation is slow (about 780 env steps/s
-for cube on one core): use --episodes for a quick, smaller dataset.
+for cube on one core): use --workers to collect on several cores, --episodes for a quick, smaller
+dataset.
 """
 from __future__ import annotations
 
 import argparse
 import collections
+import multiprocessing
 import os
+import queue
 import secrets
+import signal
 import time
 import zipfile
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -49,48 +54,157 @@ def generate(
     max_episode_steps: int | None = None,
     expert: str | Path | None = None,
     stats: dict[str, float] | None = None,
+    workers: int = 1,
 ) -> tuple[Path, Path]:
     """Generate `out_dir/<env_name>.npz` and `out_dir/<env_name>-val.npz`; returns (train, val) paths.
 
     `episodes` is the number of train episodes (default: OGBench's count); validation gets a tenth,
     at least one. `max_episode_steps` overrides OGBench's episode length, for smoke tests only.
     `expert` is the locomotion expert directory antmaze datasets need. `stats`, if given, receives
-    collection statistics (maze datasets: goals reached).
+    collection statistics (maze datasets: goals reached). `workers` > 1 splits the episodes into
+    that many shards collected by as many processes, each with a seed drawn from (seed, shard):
+    the same seed and workers give the same files, another workers count another sample of the
+    same procedure; workers = 1 is the single stream of `seed`.
     """
     proc = procedure(env_name)
-    walker = _load_walker(proc, expert)
     n_train = proc.episodes if episodes is None else int(episodes)
     steps = proc.episode_steps if max_episode_steps is None else int(max_episode_steps)
     if n_train < 1:
         raise ConfigError(f"--episodes must be at least 1, got {n_train}")
     if steps < 2:
         raise ConfigError(f"episode length must be at least 2 steps, got {steps}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {workers}")
     n_val = max(1, n_train // 10)
+    n_total = n_train + n_val
+    workers = min(workers, n_total)
 
     out = Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     train_path, val_path = out / f"{env_name}.npz", out / f"{env_name}-val.npz"
 
-    maze_kinds = ("navigate", "stitch", "explore")
-    stats = {} if stats is None else stats
-    # The oracles and the maze reset draw from NumPy's global RNG; seed it and put the caller's back.
-    with _global_numpy_seed(seed):
-        env = gymnasium.make(proc.env_id, **_env_kwargs(proc), max_episode_steps=steps)
-        try:
-            env.action_space.seed(seed)  # the maze reset takes a few random steps from it
-            progress = tqdm(total=n_train + n_val, unit="ep", desc=env_name, disable=not show_progress)
-            with progress:
-                if proc.kind in maze_kinds:
-                    episodes_data = _collect_maze(env, proc, n_train + n_val, seed, progress, walker, stats)
-                else:
-                    episodes_data = _collect_manipulation(env, proc, n_train + n_val, seed, progress)
-        finally:
-            env.close()
+    if workers == 1:
+        shards = [Shard(env_name, n_total, seed, steps, expert)]
+    else:
+        sizes = [n_total // workers + (i < n_total % workers) for i in range(workers)]
+        shards = [Shard(env_name, size, shard_seed(seed, i), steps, expert) for i, size in enumerate(sizes)]
+    progress = tqdm(total=n_total, unit="ep", desc=env_name, disable=not show_progress)
+    with progress:
+        results = _collect_shards(shards, progress)
+    episodes_data = [episode for shard_episodes, _ in results for episode in shard_episodes]
+    if stats is not None:
+        stats.update(_merge_stats([shard_stats for _, shard_stats in results]))
 
     train = _concatenate(episodes_data[:n_train])
     val = _concatenate(episodes_data[n_train:])
     _write_npz_atomically([(val_path, val), (train_path, train)])
     return train_path, val_path
+
+
+def shard_seed(seed: int, shard: int) -> int:
+    """The seed of shard `shard` when several processes collect one dataset."""
+    return int(np.random.SeedSequence([seed, shard]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class Shard:
+    """A run of consecutive episodes that one process collects from one seeded stream."""
+
+    env_name: str
+    episodes: int
+    seed: int
+    episode_steps: int
+    expert: str | Path | None
+
+
+Progress = Callable[[int], None]  # called after each episode with the goals reached so far in the shard
+ShardResult = tuple[list[dict[str, np.ndarray]], dict[str, float]]
+
+
+def collect_shard(shard: Shard, on_episode: Progress) -> ShardResult:
+    """Collect one shard in this process: its episodes and its collection statistics."""
+    proc = procedure(shard.env_name)
+    walker = _load_walker(proc, shard.expert)
+    stats: dict[str, float] = {}
+    # The oracles and the maze reset draw from NumPy's global RNG; seed it and put the caller's back.
+    with _global_numpy_seed(shard.seed):
+        env = gymnasium.make(proc.env_id, **_env_kwargs(proc), max_episode_steps=shard.episode_steps)
+        try:
+            env.action_space.seed(shard.seed)  # the maze reset takes a few random steps from it
+            if proc.kind in ("navigate", "stitch", "explore"):
+                episodes = _collect_maze(env, proc, shard.episodes, shard.seed, on_episode, walker, stats)
+            else:
+                episodes = _collect_manipulation(env, proc, shard.episodes, shard.seed, on_episode)
+        finally:
+            env.close()
+    return episodes, stats
+
+
+def _collect_shards(shards: list[Shard], progress: tqdm) -> list[ShardResult]:
+    """Collect every shard: in this process when there is one, else one worker process per shard."""
+    goals = [0] * len(shards)
+    episodes_done = 0
+
+    def on_episode(shard: int, shard_goals: int) -> None:
+        nonlocal episodes_done
+        goals[shard] = shard_goals
+        episodes_done += 1
+        progress.update()
+        if any(goals):  # navigate datasets count the goals reached; the others report none
+            progress.set_postfix(goals_per_episode=f"{sum(goals) / episodes_done:.2f}")
+
+    if len(shards) == 1:
+        return [collect_shard(shards[0], lambda shard_goals: on_episode(0, shard_goals))]
+    # spawn, not fork: MuJoCo's and torch's threads do not survive a fork of this process.
+    context = multiprocessing.get_context("spawn")
+    messages = context.Queue()
+    workers = [context.Process(target=_shard_worker, args=(i, shard, messages), daemon=True)
+               for i, shard in enumerate(shards)]
+    results: dict[int, ShardResult] = {}
+    try:
+        for worker in workers:
+            worker.start()
+        while len(results) < len(shards):
+            try:
+                kind, shard, payload = messages.get(timeout=1.0)
+            except queue.Empty:
+                crashed = [w for w in workers if w.exitcode not in (None, 0)]
+                if crashed:
+                    raise RuntimeError(f"a datagen worker process died (exit code {crashed[0].exitcode}); "
+                                       "nothing was written: run again, with fewer --workers if memory ran out")
+                continue
+            if kind == "episode":
+                on_episode(shard, payload)
+            elif kind == "error":
+                raise payload
+            else:
+                results[shard] = payload
+    finally:
+        for worker in workers:
+            if worker.is_alive():
+                worker.terminate()
+            worker.join()
+    return [results[i] for i in range(len(shards))]
+
+
+def _shard_worker(index: int, shard: Shard, messages: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
+    try:
+        result = collect_shard(shard, lambda goals: messages.put(("episode", index, goals)))
+    except Exception as exc:  # noqa: BLE001 - any failure goes to the parent, which raises it
+        messages.put(("error", index, exc))
+    else:
+        messages.put(("result", index, result))
+
+
+def _merge_stats(per_shard: list[dict[str, float]]) -> dict[str, float]:
+    if not per_shard or not per_shard[0]:
+        return {}
+    episodes = sum(s["episodes"] for s in per_shard)
+    goals = sum(s["goals_reached"] for s in per_shard)
+    at_goal = sum(s["episodes_reaching_goal"] * s["episodes"] for s in per_shard)
+    return dict(episodes=episodes, goals_reached=goals, goals_per_episode=goals / episodes,
+                episodes_reaching_goal=at_goal / episodes)
 
 
 Walker = Callable[[Any, np.ndarray], np.ndarray]  # (maze env, unit direction) -> expert action
@@ -217,7 +331,7 @@ def cells_at_distance(maze_map: np.ndarray, start: tuple[int, int], distance: in
     return found
 
 
-def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int, progress: tqdm,
+def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int, on_episode: Progress,
                   walker: Walker, stats: dict[str, float]) -> list[dict[str, np.ndarray]]:
     maze = env.unwrapped
     free, vertices = _maze_cells(maze.maze_map)
@@ -267,9 +381,7 @@ def _collect_maze(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: in
             step += 1
         episodes_at_goal += int(ever_at_goal)
         episodes.append(buf.finish())
-        progress.update()
-        if proc.kind == "navigate":
-            progress.set_postfix(goals_per_episode=f"{goals_reached / (ep + 1):.2f}")
+        on_episode(goals_reached)
     stats.update(episodes=n_episodes, goals_reached=goals_reached, goals_per_episode=goals_reached / n_episodes,
                  episodes_reaching_goal=episodes_at_goal / n_episodes)
     return episodes
@@ -329,7 +441,7 @@ def _scene_episode_healthy(qpos: np.ndarray) -> bool:
 
 
 def _collect_manipulation(env: gymnasium.Env, proc: Procedure, n_episodes: int, seed: int,
-                          progress: tqdm) -> list[dict[str, np.ndarray]]:
+                          on_episode: Progress) -> list[dict[str, np.ndarray]]:
     oracles = _make_oracles(env, proc)
     family = parse_env_name(proc.env_id).domain
     p_random = P_RANDOM_ACTION[family] if proc.kind == "noisy" else 0.0
@@ -370,7 +482,7 @@ def _collect_manipulation(env: gymnasium.Env, proc: Procedure, n_episodes: int, 
         if family == "scene" and not _scene_episode_healthy(episode["qpos"]):
             continue  # OGBench discards and redoes such an episode
         episodes.append(episode)
-        progress.update()
+        on_episode(0)
     return episodes
 
 
@@ -421,6 +533,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed; same seed, same files")
     parser.add_argument("--expert", type=Path, metavar="DIR", default=argparse.SUPPRESS,
                         help="locomotion expert for antmaze datasets (the shipped one: experts/ant)")
+    parser.add_argument("--workers", type=int, default=1, metavar="N",
+                        help="processes collecting episodes side by side (at most one per core); N > 1 draws "
+                             "each process's seed from (S, its index), so the files are another sample than "
+                             "N = 1 gives: same S and N, same files")
     parser.epilog = (
         "Supported: pointmaze-{medium,large,giant}-{navigate,stitch}-v0, "
         "cube-{single,double,triple,quadruple}-{play,noisy}-v0, scene-{play,noisy}-v0, "
@@ -437,7 +553,7 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     stats: dict[str, float] = {}
     paths = generate(args.env, args.out, episodes=getattr(args, "episodes", None), seed=args.seed,
-                     expert=getattr(args, "expert", None), stats=stats)
+                     expert=getattr(args, "expert", None), stats=stats, workers=args.workers)
     elapsed = time.perf_counter() - start
     for path in paths:
         with np.load(path) as data:
