@@ -22,6 +22,7 @@ from torch import nn
 from coghp_core.agents import agent_entry
 from coghp_core.agents.coghp import ChainOfGoalsPolicy, CoGHPConfig, from_generation_order
 from coghp_core.errors import CheckpointError, CoGHPError
+from coghp_core.nets.heads import MixtureHead, mixture_select
 from coghp_core.nets.mlp import MLP, Encoder
 from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
 
@@ -207,6 +208,7 @@ class _FastCoGHPActor:
         self.blocks = [_compile_mixer(b) for b in pol.backbone.blocks]
         self.init_tokens = pol.init_tokens.detach().clone()
         self.subgoal_head = _compile_mlp(pol.subgoal_head.net)
+        self.mixture = pol.subgoal_head if isinstance(pol.subgoal_head, MixtureHead) else None
         self.action_head = _compile_mlp(pol.action_head.net)
         self.decoder = _compile_mlp(slow.decoder)
         self.obs_dim = slow.decoder.out_dim
@@ -229,7 +231,9 @@ class _FastCoGHPActor:
         tokens = torch.cat([e, self.init_tokens])  # (H + 3, F): e_o, e_g, slots in generation order, action slot
         for j in range(h):
             z = _run_mlp(_run_mixer(tokens, self.blocks)[2 + j:3 + j], self.subgoal_head)
-            if temperature > 0:
+            if self.mixture is not None:  # as the eager head: the heaviest component, or one drawn
+                z = mixture_select(*self.mixture.split(z), temperature, gen)
+            elif temperature > 0:
                 z = z + temperature * torch.randn(z.shape, generator=gen, dtype=z.dtype)
             tokens[2 + j] = z[0]
         action = _run_mlp(_run_mixer(tokens, self.blocks)[2 + h:3 + h], self.action_head)
@@ -293,9 +297,8 @@ class Policy:
         _check_output_shapes(meta, actor)
         # CoGHP acts through the flattened batch-1 forward unless asked not to (or its backbone has none).
         self._fast = None
-        # The batch-1 fast path covers the paper's network (mixer, Gaussian subgoal head).
-        if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer" \
-                and actor.cfg.subgoal_components == 1:
+        # The batch-1 fast path covers the mixer backbone (the paper's), with either subgoal head.
+        if fast and isinstance(actor, _CoGHPActor) and actor.cfg.backbone == "mixer":
             with torch.no_grad():
                 self._fast = _FastCoGHPActor(actor)
         self._exact = exact

@@ -44,6 +44,7 @@ VARIANTS = [
     dict(causal_mixer="none", mixer_layer_norm=False, num_mixer_blocks=2),
     dict(causal_mixer="fixed", gelu="tanh", num_subgoals=2),
     dict(causal_mixer="transposed"),
+    dict(subgoal_components=3, num_subgoals=2),  # the mixture subgoal head (branch-stall issue)
 ]
 
 

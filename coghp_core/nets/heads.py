@@ -51,7 +51,10 @@ class MixtureHead(nn.Module):
 
     def forward(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(means (..., K, D), log_stds (..., K, D), logits (..., K))."""
-        out = self.net(h)
+        return self.split(self.net(h))
+
+    def split(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The MLP's output (..., K (2 D + 1)) as forward's (means, log_stds, logits)."""
         kd = self.k * self.out_dim
         means = out[..., :kd].unflatten(-1, (self.k, self.out_dim))
         log_stds = out[..., kd:2 * kd].unflatten(-1, (self.k, self.out_dim)).clamp(*self.LOG_STD_RANGE)
