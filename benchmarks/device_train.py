@@ -1,9 +1,10 @@
 """Turn a few minutes of a lent accelerator into a run directory the CPU machine can evaluate and ship.
 
 Trains `coghp train` on --device for --minutes of wall-clock time, then stops it the way Ctrl-C
-does (the checkpoint is written at the step reached, so `coghp train --resume OUT` continues
-exactly, here or on the CPU), and writes OUT/device_train.json: device, minutes, steps reached,
-updates/s over this session. The dataset is generated first when DATASET_DIR lacks it (the lent
+does (the checkpoint is written at the step reached: `coghp train --resume OUT` continues it
+exactly there, `coghp train --resume OUT --device cpu` on the CPU machine), and writes
+OUT/device_train.json: device, minutes, steps reached, updates/s over this session. The dataset
+is generated first when DATASET_DIR lacks it, on all the machine's cores (the lent
 machine starts bare; antmaze data need --expert).
 
     .venv/bin/python benchmarks/device_train.py --env pointmaze-medium-navigate-v0 --minutes 5 \

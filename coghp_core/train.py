@@ -55,7 +55,7 @@ class TrainSpec:
     eval_every: int = 0
     eval_episodes: int = 10
     threads: int | None = None  # None: 0 for a new run, the run's own on --resume; 0: follow the load (threads.py)
-    device: str = "cpu"
+    device: str | None = None  # None: cpu for a new run, the run's own on --resume
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
     tensorboard: bool = True  # TensorBoard event files in the run directory
 
@@ -67,7 +67,7 @@ class TrainSpec:
             value = getattr(self, name)
             if value is not None and value < low:
                 raise ConfigError(f"--{name.replace('_', '-')} must be at least {low}, got {value}")
-        kind = self.device.split(":")[0]
+        kind = (self.device or "cpu").split(":")[0]
         if kind not in ("cpu", "cuda"):
             raise ConfigError(f"--device {self.device!r} is not cpu or cuda")
         if kind == "cuda" and not torch.cuda.is_available():
@@ -244,6 +244,17 @@ def _refuse_existing(run: Path, overwrite: bool) -> None:
                        "replace it with --overwrite, or pass another --out")
 
 
+def _check_resume_device(spec: TrainSpec, given: bool) -> None:
+    """`spec.check()` for a resumed run, whose device may be a GPU this machine does not have."""
+    try:
+        spec.check()
+    except ConfigError as exc:
+        if given or not (spec.device or "").startswith("cuda") or torch.cuda.is_available():
+            raise
+        raise ConfigError(f"this run trained on {spec.device} and torch sees no CUDA GPU here: continue it on the "
+                          "CPU with --device cpu") from exc
+
+
 def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True, overwrite: bool = False) -> Path:
     """Train (or with `resume`, continue) a run; returns its directory. Raises TrainingDiverged on
     NaN/inf, RunError for a run in use or in the way, and Interrupted after a signal (state saved)."""
@@ -257,9 +268,12 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
         with RunLock(run):
             saved = _read_run_config(run)
             own: TrainSpec = saved["spec"]
+            device_given = spec.device is not None
             spec = dataclasses.replace(own, steps=spec.steps or own.steps,
                                        threads=own.threads if spec.threads is None else spec.threads,
-                                       tensorboard=own.tensorboard and spec.tensorboard).check()
+                                       device=spec.device or own.device,
+                                       tensorboard=own.tensorboard and spec.tensorboard)
+            _check_resume_device(spec, device_given)
             if not (run / CHECKPOINT_NAME).exists():
                 raise RunError(f"{run} has no {CHECKPOINT_NAME} (it stopped before its first checkpoint, step "
                                f"{own.ckpt_every}): start it again with the same command and --overwrite")
@@ -274,7 +288,7 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
             return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
                          resumed=True)
-    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS)
+    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.device or "cpu")
     cfg = make_config(spec)
     run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
     _refuse_existing(run, overwrite)  # before the dataset loads, so a mistake costs nothing
@@ -418,7 +432,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, help="torch CPU threads; 0 (the default) measures and follows the "
                    "machine's load, switching between all cores and one as other work comes and goes (not "
                    "bit-for-bit repeatable: give N for that); --resume keeps the run's own unless given")
-    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (cuda needs a CUDA build of torch)")
+    p.add_argument("--device", help="cpu (the default), cuda or cuda:N (cuda needs a CUDA build of torch); "
+                   "--resume keeps the run's own unless given, so a run trained on a GPU continues on the CPU "
+                   "with --device cpu (the same run, though not bit for bit what the GPU would have computed)")
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
                         "auto picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
@@ -437,7 +453,7 @@ def run(args: argparse.Namespace) -> int:
                      eval_every=args.eval_every, eval_episodes=args.eval_episodes, threads=args.threads,
                      device=args.device, precision=args.precision, tensorboard=args.tensorboard)
     if args.print_config:
-        print(json.dumps(make_config(spec).to_dict(), indent=2))
+        print(json.dumps(make_config(dataclasses.replace(spec, device=spec.device or "cpu")).to_dict(), indent=2))
         return 0
     out = train(spec, resume=args.resume, overwrite=args.overwrite)
     print(f"run saved in {out}")

@@ -70,6 +70,8 @@ def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, 
     assert json.loads((run / "config.json").read_text())["config"]["batch_size"] == 16
     noisy = json.loads((run / "result-HIQL-noise.eval.json").read_text())
     assert noisy["subgoal_noise"] == 0.5
+    assert json.loads((run / "result.json").read_text())["device"] == "cpu"  # where it trained
+    assert {r["device"] for r in per_cell} == {"cpu"}
 
     # Rerun: every cell is finished, nothing is launched.
     def no_process(*a, **k):
@@ -94,6 +96,22 @@ def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, 
     assert "--resume" not in bench.cell_commands(gcbc6, out)[0]
 
 
+def test_cells_train_on_the_given_device_resume_there_and_evaluate_on_the_cpu(tmp_path):
+    from coghp_core.bench.suite import train_key
+
+    (tmp_path / "s.toml").write_text(suite_text(tmp_path))
+    cell = next(c for c in bench.cells(bench.load_suite(tmp_path / "s.toml")) if c.method.label == "HIQL")
+    train_cmd, eval_cmd = bench.cell_commands(cell, tmp_path, "cuda")
+    assert train_cmd[train_cmd.index("--device") + 1] == "cuda" and "--device" not in eval_cmd
+    # Interrupted on the GPU, resumed by a CPU bench: the resumed training is told the CPU.
+    run = cell.run_dir(tmp_path)
+    run.mkdir(parents=True)
+    (run / "checkpoint.pt").write_bytes(b"")
+    (run / "train_key.txt").write_text(train_key(cell) + "\n")
+    resume = bench.cell_commands(cell, tmp_path)[0]
+    assert "--resume" in resume and resume[resume.index("--device") + 1] == "cpu"
+
+
 def test_a_cell_running_in_another_bench_is_skipped_not_wiped(tmp_path, monkeypatch, capsys):
     """Two `coghp bench` processes on one suite share its cells: the second skips a locked cell and
     leaves its (not yet resumable) run directory alone, and runs the free one."""
@@ -108,7 +126,7 @@ def test_a_cell_running_in_another_bench_is_skipped_not_wiped(tmp_path, monkeypa
     (run / "metrics.csv").write_text("step\n1\n")  # a fresh run before its first checkpoint
     launched = []
 
-    def fake_run(cell, out_, run_):  # what runs under the lock: the cell's processes
+    def fake_run(cell, out_, run_, device):  # what runs under the lock: the cell's processes
         launched.append(cell.seed)
         result = {"cell_key": cell.key(), "overall": 0.5, "tasks": {}, "step": 4, "wall_time_s": 1.0}
         cell.result_path(out_).parent.mkdir(parents=True, exist_ok=True)

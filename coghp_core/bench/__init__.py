@@ -46,6 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="cells run at the same time (local processes)")
     p.add_argument("--ray", dest="ray_address", metavar="ADDRESS",
                    help="run cells as Ray tasks on this cluster ('auto', 'ray://host:10001', or 'local')")
+    p.add_argument("--device", default="cpu",
+                   help="torch device the cells train on: cuda on a GPU machine, where the cells share it (e.g. "
+                        "--jobs 6 on one GPU); evaluation runs on the CPU. Recorded in each result.json")
     p.add_argument("--report-only", action="store_true", help="only rewrite the tables and curves from finished cells")
     p.add_argument("--dry-run", action="store_true", help="print the cells and their commands, run nothing")
 
@@ -59,6 +62,8 @@ def bench_command(args: argparse.Namespace) -> str:
         words += ["--jobs", str(args.jobs)]
     if args.ray_address:
         words += ["--ray", args.ray_address]
+    if args.device != "cpu":
+        words += ["--device", args.device]
     return shlex.join(words)
 
 
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
             state = "finished" if finished(c, out) else "to run"
             print(f"[{state}] {c.env} {c.method.label} seed {c.seed}")
             if not finished(c, out):
-                for cmd in cell_commands(c, out):
+                for cmd in cell_commands(c, out, args.device):
                     print("   ", shlex.join(cmd))
         return 0
     errors: list[str] = []
@@ -80,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         command = json.loads((out / "suite.json").read_text()).get("command") or command
     if not args.report_only:
         write_json(out / "suite.json", {"suite": asdict(suite), "command": command})
-        _, errors = run_grid(suite, out, args.jobs, args.ray_address)
+        _, errors = run_grid(suite, out, args.jobs, args.ray_address, args.device)
     for path in write_reports(suite, out, command):
         print(f"wrote {path}")
     print((out / "results.md").read_text())

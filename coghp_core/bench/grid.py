@@ -26,8 +26,11 @@ def coghp_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "coghp_core.cli", *args]
 
 
-def cell_commands(cell: Cell, out: Path) -> list[list[str]]:
-    """The processes that produce this cell's result (training resumes when its checkpoint is there)."""
+def cell_commands(cell: Cell, out: Path, device: str = "cpu") -> list[list[str]]:
+    """The processes that produce this cell's result (training resumes when its checkpoint is there).
+
+    Training runs on `device`, evaluation on the CPU. The device is no part of the cell's spec: a
+    cell trained on a GPU is the same experiment, and one interrupted there resumes on `device`."""
     s, run = cell.suite, cell.run_dir(out)
     cmds = []
     if cell.trains:
@@ -35,14 +38,15 @@ def cell_commands(cell: Cell, out: Path) -> list[list[str]]:
         resumable = ((run / "checkpoint.pt").exists() and marker.exists()
                      and marker.read_text().strip() == train_key(cell))
         if resumable:
-            cmds.append(coghp_cmd("train", "--resume", str(run), "--steps", str(s.steps), "--threads", str(s.threads)))
+            cmds.append(coghp_cmd("train", "--resume", str(run), "--steps", str(s.steps), "--threads", str(s.threads),
+                                  "--device", device))
         else:
             m = cell.method
             cmd = coghp_cmd("train", "--env", cell.env, "--agent", m.agent, "--preset", m.preset,
                             "--steps", str(s.steps),
                             "--seed", str(cell.seed), "--dataset-dir", s.dataset_dir, "--out", str(run),
                             "--threads", str(s.threads), "--log-every", str(s.log_every),
-                            "--ckpt-every", str(s.ckpt_every))
+                            "--ckpt-every", str(s.ckpt_every), "--device", device)
             if s.curve_every:
                 cmd += ["--eval-every", str(s.curve_every), "--eval-episodes", str(s.curve_episodes)]
             for k, v in m.overrides.items():
@@ -65,7 +69,7 @@ class CellBusy(RunError):
     """Another bench process is running this cell."""
 
 
-def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
+def run_cell(cell: Cell, out: Path, device: str = "cpu") -> dict[str, Any]:
     """Run a cell's processes; returns its result (also written to its result file).
 
     The cell is locked for the whole time (a file beside its run directory, since a fresh cell clears
@@ -79,11 +83,11 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         except RunError as exc:
             raise CellBusy(str(exc)) from None
         done = finished(cell, out)  # by another bench process since this one listed its cells
-        return done if done is not None else _run_cell_locked(cell, out, run)
+        return done if done is not None else _run_cell_locked(cell, out, run, device)
 
 
-def _run_cell_locked(cell: Cell, out: Path, run: Path) -> dict[str, Any]:
-    cmds = cell_commands(cell, out)
+def _run_cell_locked(cell: Cell, out: Path, run: Path, device: str) -> dict[str, Any]:
+    cmds = cell_commands(cell, out, device)
     if cell.trains and "--resume" not in cmds[0]:  # a fresh run: nothing stale may remain
         _clear_run(run)
         run.mkdir(parents=True)
@@ -104,7 +108,7 @@ def _run_cell_locked(cell: Cell, out: Path, run: Path) -> dict[str, Any]:
     ev = json.loads(eval_json.read_text())
     result = {"cell_key": cell.key(), "spec": cell.spec(), "overall": ev["overall"],
               "tasks": {str(k): v["success"] for k, v in ev["tasks"].items()}, "step": ev.get("step"),
-              "wall_time_s": round(time.perf_counter() - t0, 1)}
+              "wall_time_s": round(time.perf_counter() - t0, 1), "device": device}
     if cell.trains and (run / "metrics.csv").exists():
         result["train_time_s"] = _last_train_time(run / "metrics.csv")
     write_json(cell.result_path(out), result)
@@ -127,7 +131,7 @@ def _last_train_time(path: Path) -> float | None:
 
 # ---- the grid -------------------------------------------------------------------------------------
 
-def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = None,
+def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = None, device: str = "cpu",
              echo=lambda msg: print(msg, flush=True)) -> tuple[list[Cell], list[str]]:
     """Run every unfinished cell. Training cells first, then the re-evaluation cells that need them."""
     todo = [c for c in cells(suite) if finished(c, out) is None]
@@ -156,24 +160,24 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
                      f"({res['wall_time_s']} s)")
 
         if ray_address:
-            for c, res in zip(batch, _run_ray(batch, out, ray_address)):
+            for c, res in zip(batch, _run_ray(batch, out, ray_address, device)):
                 report(c, res)
         else:
-            _run_local(batch, out, jobs, report)
+            _run_local(batch, out, jobs, report, device)
     return done, errors
 
 
-def _safe_run(cell: Cell, out: Path):
+def _safe_run(cell: Cell, out: Path, device: str = "cpu"):
     try:
-        return run_cell(cell, out)
+        return run_cell(cell, out, device)
     except Exception as exc:  # one failed cell must not stop the grid
         return exc
 
 
-def _run_local(batch: list[Cell], out: Path, jobs: int, report) -> None:
+def _run_local(batch: list[Cell], out: Path, jobs: int, report, device: str) -> None:
     """Run cells in at most `jobs` processes at a time, reporting each as it finishes."""
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = {pool.submit(_safe_run, c, out): c for c in batch}
+        futures = {pool.submit(_safe_run, c, out, device): c for c in batch}
         for fut in as_completed(futures):
             report(futures[fut], fut.result())
 
@@ -184,7 +188,7 @@ def cell_cpus(suite: Suite) -> int:
     return max(1, int(suite.threads))
 
 
-def _run_ray(batch: list[Cell], out: Path, address: str) -> list:
+def _run_ray(batch: list[Cell], out: Path, address: str, device: str = "cpu") -> list:
     try:
         import ray
     except ImportError:
@@ -192,4 +196,4 @@ def _run_ray(batch: list[Cell], out: Path, address: str) -> list:
     if not ray.is_initialized():
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     remote = ray.remote(num_cpus=cell_cpus(batch[0].suite))(_safe_run)
-    return ray.get([remote.remote(c, out) for c in batch])
+    return ray.get([remote.remote(c, out, device) for c in batch])

@@ -83,14 +83,15 @@ def format_tables(suite: Suite, out: Path, command: str | None = None) -> tuple[
     cell_buf = io.StringIO()
     cell_csv = csv.writer(cell_buf)
     cell_csv.writerow(["env", "method", "seed", "step", "overall", "task1", "task2", "task3", "task4", "task5",
-                       "train_time_s", "wall_time_s", "updates_per_s"])
+                       "train_time_s", "wall_time_s", "updates_per_s", "device"])
     cell_rows = []
     for (env, label), got in table.items():
         for seed, r in sorted(got):
             tasks = [r["tasks"].get(str(t), "") for t in range(1, 6)]
             rate = updates_per_s(r)
             cell_csv.writerow([env, label, seed, r.get("step"), r["overall"], *tasks, r.get("train_time_s", ""),
-                               r.get("wall_time_s", ""), "" if rate is None else f"{rate:.2f}"])
+                               r.get("wall_time_s", ""), "" if rate is None else f"{rate:.2f}",
+                               r.get("device", "cpu")])  # results from before the device was recorded: CPU
             cell_rows.append(f"| {env} | {label} | {seed} | {100 * r['overall']:.1f} | "
                               + " | ".join("–" if t == "" else f"{100 * t:.0f}" for t in tasks)
                               + f" | {r.get('wall_time_s', '–')} | {'–' if rate is None else f'{rate:.2f}'} |")
