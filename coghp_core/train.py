@@ -59,6 +59,11 @@ class TrainSpec:
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
     tensorboard: bool = True  # TensorBoard event files in the run directory
 
+    @property
+    def train_device(self) -> str:
+        """The device this spec trains on: the one given, else the CPU."""
+        return self.device or "cpu"
+
     def check(self) -> "TrainSpec":
         """The values' ranges and the device (not `validate`: a saved spec is read back without this,
         so that resuming elsewhere reports the device, not a damaged file)."""
@@ -67,7 +72,7 @@ class TrainSpec:
             value = getattr(self, name)
             if value is not None and value < low:
                 raise ConfigError(f"--{name.replace('_', '-')} must be at least {low}, got {value}")
-        kind = (self.device or "cpu").split(":")[0]
+        kind = self.train_device.split(":")[0]
         if kind not in ("cpu", "cuda"):
             raise ConfigError(f"--device {self.device!r} is not cpu or cuda")
         if kind == "cuda" and not torch.cuda.is_available():
@@ -141,11 +146,11 @@ def make_config(spec: TrainSpec):
         set_value = spec.overrides.get("precision")
         if set_value is not None and spec.precision not in ("auto", set_value):
             raise ConfigError(f"--precision {spec.precision} and --set precision={set_value} disagree; give one")
-        values["precision"] = set_value or resolve_precision(spec.precision, spec.device)
+        values["precision"] = set_value or resolve_precision(spec.precision, spec.train_device)
     elif spec.precision == "bf16":
         raise ConfigError(f"{spec.agent} trains in fp32 only; --precision bf16 applies to coghp")
     else:
-        resolve_precision(spec.precision, spec.device)  # validates the name
+        resolve_precision(spec.precision, spec.train_device)  # validates the name
     values.update(spec.overrides)
     return cfg_cls.from_dict(values)
 
@@ -288,7 +293,7 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
             return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
                          resumed=True)
-    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.device or "cpu")
+    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.train_device)
     cfg = make_config(spec)
     run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
     _refuse_existing(run, overwrite)  # before the dataset loads, so a mistake costs nothing
@@ -453,7 +458,7 @@ def run(args: argparse.Namespace) -> int:
                      eval_every=args.eval_every, eval_episodes=args.eval_episodes, threads=args.threads,
                      device=args.device, precision=args.precision, tensorboard=args.tensorboard)
     if args.print_config:
-        print(json.dumps(make_config(dataclasses.replace(spec, device=spec.device or "cpu")).to_dict(), indent=2))
+        print(json.dumps(make_config(spec).to_dict(), indent=2))
         return 0
     out = train(spec, resume=args.resume, overwrite=args.overwrite)
     print(f"run saved in {out}")
