@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         generate(ENV, data, episodes=args.episodes, seed=args.seed)
     spec = TrainSpec(env_name=ENV, steps=args.steps, seed=args.seed, dataset_dir=str(data), out=str(out / "run"),
                      log_every=25, ckpt_every=100, threads=args.threads)
-    precision = resolve_precision(spec.precision, spec.device)
+    precision = resolve_precision(spec.precision, spec.train_device)
     print(f"[2/4] training CoGHP (paper preset, {precision}) for {args.steps} updates")
     run_dir = train(spec, overwrite=True)  # a quickstart again starts its demo run over
     print(f"[3/4] evaluating ({args.eval_episodes} episodes x 5 tasks, temperature 0)")
