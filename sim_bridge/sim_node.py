@@ -61,6 +61,7 @@ except ImportError:
 
 NODE_NAME = "sim_node"
 MODES = ("lockstep", "realtime")
+CHAIN_GRACE_S = 0.1  # recording in lockstep: wait between episodes for the last subgoal chains
 
 TOPICS = (
     ("pub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
@@ -269,6 +270,10 @@ class SimNode(Node):
         self.episode += 1
         if self.schedule.finished(self.episode):
             self.finished = True
+        elif self.recorder and self.mode == "lockstep":
+            # The policy publishes a chain just after its action, on another topic: give the closing
+            # episode's last chains time to arrive before _start_episode settles them (later ones drop).
+            self._obs_timer = self.create_timer(CHAIN_GRACE_S, self._start_episode, clock=self._steady)
         else:
             self._start_episode()
 

@@ -349,7 +349,7 @@ def test_demo_runs_the_ant_and_replays_coghp_eval_step_for_step(ros_env, ant_pol
             want = chain_points(ANT, ref["subgoals"][step - first_step])[::-1]  # nearest first
             np.testing.assert_allclose(positions, want, atol=1e-5)
             recorded_chains += 1
-    assert recorded_chains >= 5 * (steps - 1)
+    assert recorded_chains == 5 * steps, recorded_chains
 
 
 def test_policy_node_recording_draws_the_ant_in_the_xy_plane(ant_policy, tiny_antmaze, tmp_path, one_thread):
