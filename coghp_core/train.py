@@ -249,17 +249,6 @@ def _refuse_existing(run: Path, overwrite: bool) -> None:
                        "replace it with --overwrite, or pass another --out")
 
 
-def _check_resume_device(spec: TrainSpec, given: bool) -> None:
-    """`spec.check()` for a resumed run, whose device may be a GPU this machine does not have."""
-    try:
-        spec.check()
-    except ConfigError as exc:
-        if given or not (spec.device or "").startswith("cuda") or torch.cuda.is_available():
-            raise
-        raise ConfigError(f"this run trained on {spec.device} and torch sees no CUDA GPU here: continue it on the "
-                          "CPU with --device cpu") from exc
-
-
 def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True, overwrite: bool = False) -> Path:
     """Train (or with `resume`, continue) a run; returns its directory. Raises TrainingDiverged on
     NaN/inf, RunError for a run in use or in the way, and Interrupted after a signal (state saved)."""
@@ -278,7 +267,10 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
                                        threads=own.threads if spec.threads is None else spec.threads,
                                        device=spec.device or own.device,
                                        tensorboard=own.tensorboard and spec.tensorboard)
-            _check_resume_device(spec, device_given)
+            if not device_given and spec.train_device.startswith("cuda") and not torch.cuda.is_available():
+                raise ConfigError(f"this run trained on {spec.device} and torch sees no CUDA GPU here: continue "
+                                  "it on the CPU with --device cpu")
+            spec.check()
             if not (run / CHECKPOINT_NAME).exists():
                 raise RunError(f"{run} has no {CHECKPOINT_NAME} (it stopped before its first checkpoint, step "
                                f"{own.ckpt_every}): start it again with the same command and --overwrite")
