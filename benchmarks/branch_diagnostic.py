@@ -1,5 +1,7 @@
 """Why a CoGHP chain stalls at a branch: the evidence, for one run checkpoint on a point maze.
 
+Reads CoGHP runs and HIQL runs (whose subgoal is its one latent z = pi_h's output).
+
 At a state where the relabelled data go two ways (by default the stall point of
 pointmaze-medium's task 4, in open corridor just outside the dead-end start), prints:
 
@@ -13,7 +15,8 @@ H2  what the subgoal head sees of the goal: cosine similarity of e_g = phi([s; g
     z_1 points to for each of a fixed set of goals.
 H3  phi's geometry: distance between the two modes' mean target latents against their spread, and
     z_1 written as a * (toward mode) + b * (away mode) by least squares (a ~ b: a blend).
-With --episodes N, success from the task's start to each goal of the fixed set (N episodes each).
+With --episodes N, success from the task's start to each goal of the fixed set (N episodes each);
+with --trace, where one episode of the task goes (x, y every 50 steps).
 
     .venv/bin/python benchmarks/branch_diagnostic.py runs/medium --dataset-dir data --episodes 8
 """
@@ -50,16 +53,28 @@ def bfs_path(maze, start_xy: np.ndarray, goal_xy: np.ndarray, max_points: int = 
     return path
 
 
+def value_net(agent):
+    """The goal-conditioned value V(s, phi([s; g])): CoGHP's `value`, HIQL's `nets["value"]`."""
+    return agent.value if hasattr(agent, "value") else agent.nets["value"]
+
+
+def awr_settings(cfg) -> tuple[float, float, int]:
+    """(beta, weight clip, latent width) of the subgoal head: CoGHP's config names, or HIQL's (clip 100)."""
+    if hasattr(cfg, "subgoal_alpha"):
+        return cfg.subgoal_alpha, cfg.adv_clip, cfg.feature_dim
+    return cfg.high_alpha, 100.0, cfg.rep_dim
+
+
 def value(agent, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
     with torch.no_grad():
-        v = agent.value(torch.as_tensor(states, dtype=torch.float32), torch.as_tensor(goals, dtype=torch.float32))
+        v = value_net(agent)(torch.as_tensor(states, dtype=torch.float32), torch.as_tensor(goals, dtype=torch.float32))
     return v.mean(0).numpy()
 
 
 def phi(agent, states: np.ndarray, goals: np.ndarray) -> np.ndarray:
     with torch.no_grad():
-        return agent.value.phi(torch.as_tensor(states, dtype=torch.float32),
-                               torch.as_tensor(goals, dtype=torch.float32)).numpy()
+        return value_net(agent).phi(torch.as_tensor(states, dtype=torch.float32),
+                                    torch.as_tensor(goals, dtype=torch.float32)).numpy()
 
 
 def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float,
@@ -74,6 +89,18 @@ def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float,
 
 def cos(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9))
+
+
+def trace_task(env, act, task: int, seed: int, every: int = 50) -> dict:
+    """One episode of the task from its own start: the agent's x, y every `every` steps, and the outcome."""
+    ob, info = reset_env(env, seed, dict(task_id=task))
+    goal, done, step, points = info["goal"], False, 0, [ob[:2].round(1).tolist()]
+    while not done:
+        ob, _, terminated, truncated, info = env.step(act(ob, goal))
+        done, step = terminated or truncated, step + 1
+        if step % every == 0 or done:
+            points.append(ob[:2].round(1).tolist())
+    return {"seed": seed, "every": every, "xy": points, "steps": step, "success": bool(info["success"])}
 
 
 def success_from(env, act, start_ij, goal_ij, episodes: int, seed: int) -> float:
@@ -91,7 +118,7 @@ def success_from(env, act, start_ij, goal_ij, episodes: int, seed: int) -> float
 
 
 def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: float, episodes: int,
-             seed: int = 0) -> dict:
+             seed: int = 0, trace: bool = False) -> dict:
     payload = load_checkpoint(run)
     agent = build_agent(payload, with_optimizers=False)
     cfg, env_name = agent.cfg, payload["env_name"]
@@ -109,14 +136,15 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
     toward_dir = np.asarray(maze.get_oracle_subgoal(point, goal_xy)[0], float) - point
     toward = (t[:, :2] - s[:, :2]) @ toward_dir > 0
     g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
+    alpha, clip, latent_dim = awr_settings(cfg)
     adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
-    w = np.minimum(np.exp(cfg.subgoal_alpha * adv), cfg.adv_clip)
+    w = np.minimum(np.exp(alpha * adv), clip)
     modes = {}
     for name, mask in (("toward", toward), ("away", ~toward)):
         n = int(mask.sum())
         modes[name] = {"pairs": n, "mean_adv": float(adv[mask].mean()) if n else None,
                        "mean_weight": float(w[mask].mean()) if n else None,
-                       "clipped": float((w[mask] >= cfg.adv_clip).mean()) if n else None,
+                       "clipped": float((w[mask] >= clip).mean()) if n else None,
                        "weight_share": float(w[mask].sum() / max(w.sum(), 1e-9))}
     out["H1_modes"] = modes
     path = bfs_path(maze, start_xy, goal_xy)
@@ -129,7 +157,7 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
         return phi(agent, here, np.asarray([maze.ij_to_xy(cell)], np.float32))[0]
     e_task = phi(agent, here, goal_xy[None].astype(np.float32))[0]
     out["H2_cos_task_goal_vs"] = {f"{c}": cos(e_task, e_g(c)) for c in DEAD_END + WEST_COLUMN + CONTROLS}
-    lat_t = phi(agent, s, t) if len(s) else np.zeros((0, cfg.feature_dim))
+    lat_t = phi(agent, s, t) if len(s) else np.zeros((0, latent_dim))
     m_toward = lat_t[toward].mean(0) if toward.any() else None
     m_away = lat_t[~toward].mean(0) if (~toward).any() else None
 
@@ -156,11 +184,14 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
         out["action_norm_at_point"] = float(agent.act(torch.as_tensor(here), torch.as_tensor(
             goal_xy[None], dtype=torch.float32))["actions"].norm())
 
+    def act(ob, goal):
+        with torch.no_grad():
+            return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
+                             torch.as_tensor(goal[None], dtype=torch.float32))["actions"][0].numpy()
+
+    if trace:
+        out["trace"] = trace_task(env, act, task, seed)
     if episodes:
-        def act(ob, goal):
-            with torch.no_grad():
-                return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
-                                 torch.as_tensor(goal[None], dtype=torch.float32))["actions"][0].numpy()
         out["success_from_task_start"] = {f"{c}": success_from(env, act, info_task["init_ij"], c, episodes, seed)
                                           for c in WEST_COLUMN + CONTROLS}
     env.close()
@@ -185,6 +216,11 @@ def report(d: dict) -> str:
         lines.append(f"H3  mode distance {d['H3_mode_distance']:.2f}, within-mode std {d['H3_within_mode_std']:.2f}; "
                      f"task z_1 blend {d['H3_task_z1_blend']}; "
                      f"action norm at the point {d['action_norm_at_point']:.3f}")
+    if "trace" in d:
+        tr = d["trace"]
+        lines.append(f"    task {d['task']} episode (seed {tr['seed']}), x y every {tr['every']} steps: "
+                     + " ".join(f"({x}, {y})" for x, y in tr["xy"])
+                     + f" -> {'success' if tr['success'] else 'failure'} after {tr['steps']} steps")
     if "success_from_task_start" in d:
         lines.append("    success from the task's start: " + ", ".join(
             f"{c} {v * 100:.0f} %" for c, v in d["success_from_task_start"].items()))
@@ -193,15 +229,17 @@ def report(d: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP run on a point maze)")
+    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP or HIQL run on a point maze)")
     p.add_argument("--dataset-dir", default="data", help="where the run's dataset is")
     p.add_argument("--task", type=int, default=4, help="evaluation task whose start and goal are examined")
     p.add_argument("--point", type=float, nargs=2, default=(19.4, 18.0), help="the branch point x y")
     p.add_argument("--radius", type=float, default=1.0, help="dataset states within this distance are the pairs")
     p.add_argument("--episodes", type=int, default=0, help="episodes per goal from the task's start (0: none)")
+    p.add_argument("--trace", action="store_true", help="also follow one episode of the task (temperature 0)")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     args = p.parse_args(argv)
-    d = diagnose(args.run, args.dataset_dir, args.task, np.asarray(args.point, float), args.radius, args.episodes)
+    d = diagnose(args.run, args.dataset_dir, args.task, np.asarray(args.point, float), args.radius, args.episodes,
+                 trace=args.trace)
     print(report(d))
     if args.json:
         Path(args.json).write_text(json.dumps(d, indent=2) + "\n")

@@ -100,6 +100,45 @@ def test_branch_diagnostic_splits_the_pairs_and_follows_the_bfs_path(tiny_pointm
     assert d["H2_cos_task_goal_vs"]["(6, 1)"] == pytest.approx(1.0, abs=1e-5)  # (6, 1) is task 4's goal cell
 
 
+def test_branch_diagnostic_reads_hiql_runs_and_follows_one_task_episode(tiny_pointmaze, tmp_path):
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import diagnose
+
+    from coghp_core.train import TrainSpec, train
+
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", agent="hiql", steps=3,
+                          dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "run"),
+                          overrides={"actor_hidden_dims": [16], "value_hidden_dims": [16], "decoder_hidden_dims": [8],
+                                     "batch_size": 16, "rep_dim": 4}, threads=1), show_progress=False)
+    d = diagnose(str(run), str(tiny_pointmaze), task=4, point=np.array([19.4, 18.0]), radius=3.0, episodes=0,
+                 trace=True)
+    assert {m["pairs"] for m in d["H1_modes"].values()} != {0}
+    assert len(d["H3_task_z1_blend"]) == 2  # HIQL's one latent z, written in the two modes
+    tr = d["trace"]
+    assert np.linalg.norm(np.subtract(tr["xy"][0], [16.0, 20.0])) < 1.0  # task 4 starts in cell (6, 5)
+    assert len(tr["xy"]) == 1 + -(-tr["steps"] // 50)  # the start, every 50 steps, and the last step
+    assert tr["success"] or tr["steps"] == 1000
+
+
+def test_hiql_from_jax_reproduces_ogbench_hiql_outputs():
+    """The fixture holds a tiny network of OGBench's JAX HIQL and what *their* code computes with it."""
+    convert = benchmark_module("reference/hiql_from_jax").convert
+    with np.load(Path(__file__).parent / "fixtures" / "ogbench_hiql_tiny.npz") as f:
+        ref = {k: f[k] for k in f.files}
+    agent = convert({k.removeprefix("params/"): v for k, v in ref.items() if k.startswith("params/")})
+    assert agent.cfg.value_hidden_dims == (8, 8) and agent.cfg.rep_dim == 3
+    obs, goals = torch.as_tensor(ref["obs"]), torch.as_tensor(ref["goals"])
+    with torch.no_grad():
+        value = agent.nets["value"](obs, goals).numpy()
+        target = agent.target_value(obs, goals).numpy()
+        actions = agent.act(obs, goals)["actions"].numpy()
+    # LayerNorm eps (torch 1e-5, Flax 1e-6) is the only difference left.
+    np.testing.assert_allclose(value, ref["value"], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(target, ref["target_value"], rtol=1e-4, atol=1e-4)
+    assert np.abs(ref["value"] - ref["target_value"]).max() > 0.1  # the two are told apart
+    np.testing.assert_allclose(actions, ref["actions"], rtol=1e-4, atol=1e-4)
+
+
 VS_AUTHORS = DEVICE_CHECK.parent / "vs_authors_jax.py"
 
 
