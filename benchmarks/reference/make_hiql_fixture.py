@@ -9,10 +9,10 @@ Run in the JAX environment of `ogbench_hiql.py`:
 """
 from pathlib import Path
 
-import flax
 import jax
 import numpy as np
 from agents.hiql import HIQLAgent, get_config
+from ogbench_hiql import flat_params
 
 OUT = Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "ogbench_hiql_tiny.npz"
 
@@ -31,8 +31,7 @@ def main() -> None:
     value = np.stack(agent.network.select("value")(obs, goals))
     target = np.stack(agent.network.select("target_value")(obs, goals))
     actions = np.asarray(agent.sample_actions(obs, goals, seed=jax.random.PRNGKey(0), temperature=0.0))
-    flat = flax.traverse_util.flatten_dict(flax.serialization.to_state_dict(agent.network.params), sep="/")
-    np.savez(OUT, **{f"params/{k}": np.asarray(v) for k, v in flat.items()},
+    np.savez(OUT, **{f"params/{k}": v for k, v in flat_params(agent).items()},
              obs=obs, goals=goals, value=value, target_value=target, actions=actions)
     print(f"wrote {OUT}")
 

@@ -37,6 +37,12 @@ from utils.datasets import Dataset, HGCDataset
 from utils.evaluation import evaluate
 
 
+def flat_params(agent: HIQLAgent) -> dict[str, np.ndarray]:
+    """The network's parameters as plain arrays under Flax's paths, for `hiql_from_jax.py` (which needs no JAX)."""
+    flat = flax.traverse_util.flatten_dict(flax.serialization.to_state_dict(agent.network.params), sep="/")
+    return {k: np.asarray(v) for k, v in flat.items()}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="pointmaze-medium-navigate-v0")
@@ -80,13 +86,12 @@ def main() -> None:
                   flush=True)
     train_s = time.time() - t0
 
-    with open(args.out / "train.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    # Plain arrays under Flax's parameter paths, for `hiql_from_jax.py` (which needs no JAX).
-    flat = flax.traverse_util.flatten_dict(flax.serialization.to_state_dict(agent.network.params), sep="/")
-    np.savez(args.out / "params.npz", **{k: np.asarray(v) for k, v in flat.items()})
+    if rows:
+        with open(args.out / "train.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    np.savez(args.out / "params.npz", **flat_params(agent))
 
     agent_cpu = jax.device_put(agent, device=jax.devices("cpu")[0])
     tasks = {}
