@@ -87,6 +87,33 @@ def branch_pairs(data: dict[str, np.ndarray], point: np.ndarray, radius: float,
     return obs[near], obs[np.minimum(near + k, end_of)]
 
 
+def split_pairs(data: dict[str, np.ndarray], maze, point: np.ndarray, goal_xy: np.ndarray, radius: float,
+                k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs at the point, and which of them lead toward the goal along the BFS path (the rest: away)."""
+    s, t = branch_pairs(data, point, radius, k)
+    toward_dir = np.asarray(maze.get_oracle_subgoal(point, goal_xy)[0], float) - point
+    return s, t, (t[:, :2] - s[:, :2]) @ toward_dir > 0
+
+
+def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
+                  goal_xy: np.ndarray) -> dict:
+    """H1: per mode, the pairs' advantage A^h for the goal and their clipped AWR weights; V along the path."""
+    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
+    alpha, clip, _ = awr_settings(agent.cfg)
+    adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
+    w = np.minimum(np.exp(alpha * adv), clip)
+    modes = {}
+    for name, mask in (("toward", toward), ("away", ~toward)):
+        n = int(mask.sum())
+        modes[name] = {"pairs": n, "mean_adv": float(adv[mask].mean()) if n else None,
+                       "mean_weight": float(w[mask].mean()) if n else None,
+                       "clipped": float((w[mask] >= clip).mean()) if n else None,
+                       "weight_share": float(w[mask].sum() / max(w.sum(), 1e-9))}
+    along = value(agent, np.asarray(path), np.tile(goal_xy, (len(path), 1)))
+    return {"H1_modes": modes,
+            "H1_value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, along)]}
+
+
 def cos(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9))
 
@@ -132,24 +159,9 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
                  "point": point.tolist(), "radius": radius}
 
     # H1: the two modes of the relabelled targets at the point, and their advantages for the goal.
-    s, t = branch_pairs(data, point, radius, cfg.subgoal_steps)
-    toward_dir = np.asarray(maze.get_oracle_subgoal(point, goal_xy)[0], float) - point
-    toward = (t[:, :2] - s[:, :2]) @ toward_dir > 0
-    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
-    alpha, clip, latent_dim = awr_settings(cfg)
-    adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
-    w = np.minimum(np.exp(alpha * adv), clip)
-    modes = {}
-    for name, mask in (("toward", toward), ("away", ~toward)):
-        n = int(mask.sum())
-        modes[name] = {"pairs": n, "mean_adv": float(adv[mask].mean()) if n else None,
-                       "mean_weight": float(w[mask].mean()) if n else None,
-                       "clipped": float((w[mask] >= clip).mean()) if n else None,
-                       "weight_share": float(w[mask].sum() / max(w.sum(), 1e-9))}
-    out["H1_modes"] = modes
-    path = bfs_path(maze, start_xy, goal_xy)
-    out["H1_value_along_path"] = [(p.round(2).tolist(), float(v)) for p, v in
-                                  zip(path, value(agent, np.asarray(path), np.tile(goal_xy, (len(path), 1))))]
+    s, t, toward = split_pairs(data, maze, point, goal_xy, radius, cfg.subgoal_steps)
+    out.update(value_ranking(agent, s, t, toward, bfs_path(maze, start_xy, goal_xy), goal_xy))
+    latent_dim = awr_settings(cfg)[2]
 
     # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
     here = point[None].astype(np.float32)

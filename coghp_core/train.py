@@ -249,6 +249,14 @@ def _refuse_existing(run: Path, overwrite: bool) -> None:
                        "replace it with --overwrite, or pass another --out")
 
 
+def checkpoint_payload(agent_name: str, env_name: str, agent, state: dict[str, Any], np_rng: np.random.Generator,
+                       elapsed: float) -> dict[str, Any]:
+    """What a run's checkpoint.pt holds: enough to rebuild the agent and continue its batches exactly."""
+    return {"agent": agent_name, "env_name": env_name, "config": agent.cfg.to_dict(), "obs_dim": agent.obs_dim,
+            "action_dim": agent.action_dim, "state": state, "step": agent.step,
+            "np_rng": np_rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "wall_time": elapsed}
+
+
 def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True, overwrite: bool = False) -> Path:
     """Train (or with `resume`, continue) a run; returns its directory. Raises TrainingDiverged on
     NaN/inf, RunError for a run in use or in the way, and Interrupted after a signal (state saved)."""
@@ -311,7 +319,6 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
 def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapsed: float,
           train_ds: dict[str, np.ndarray], show_progress: bool, resumed: bool) -> Path:
     cfg = agent.cfg
-    obs_dim, action_dim = agent.obs_dim, agent.action_dim
     sampler = sampler_for(cfg, train_ds)
     start_step = agent.step if resumed else None
     metrics = MetricsLog(run / "metrics.csv", start_step)
@@ -338,10 +345,8 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
             raise diverged(agent.step, f"weight {bad_weight}")
         metrics.flush()  # rows first: a kill between the two never leaves a row behind the checkpoint
         evals.flush()
-        save_checkpoint(run / CHECKPOINT_NAME, {
-            "agent": spec.agent, "env_name": spec.env_name, "config": cfg.to_dict(), "obs_dim": obs_dim,
-            "action_dim": action_dim, "state": state, "step": agent.step,
-            "np_rng": np_rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "wall_time": elapsed})
+        save_checkpoint(run / CHECKPOINT_NAME, checkpoint_payload(spec.agent, spec.env_name, agent, state, np_rng,
+                                                                  elapsed))
         last_good = agent.step
 
     precision = f" [{cfg.precision}]" if hasattr(cfg, "precision") else ""

@@ -120,6 +120,40 @@ def test_branch_diagnostic_reads_hiql_runs_and_follows_one_task_episode(tiny_poi
     assert tr["success"] or tr["steps"] == 1000
 
 
+def test_value_horizon_trains_the_value_of_the_full_paper_run_and_continues_exactly(tiny_pointmaze, tmp_path):
+    from coghp_core.checkpoint import load_checkpoint
+    from coghp_core.rundir import read_log
+    from coghp_core.train import TrainSpec, train
+
+    vh = benchmark_module("value_horizon")
+    small = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 16}
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", steps=6, seed=3, dataset_dir=str(tiny_pointmaze),
+                          out=str(tmp_path / "run"), overrides=small, log_every=1, ckpt_every=6, threads=1,
+                          precision="fp32", tensorboard=False), show_progress=False)
+    out = tmp_path / "horizon"
+    common = ["--seed", "3", "--check-every", "3", "--log-every", "1", "--point", "19.4", "18.0", "--radius", "3.0",
+              "--dataset-dir",
+              str(tiny_pointmaze), "--out", str(out), *[a for k, v in small.items() for a in ("--set", f"{k}={v}")]]
+    assert vh.main([*common, "--steps", "3"]) == 0
+    assert vh.main([*common, "--steps", "6"]) == 0  # continues from OUT's checkpoint
+    full, mine = load_checkpoint(run)["state"], load_checkpoint(out)["state"]
+    for part in ("value", "target_heads"):  # bit for bit, after a stop and a continuation
+        for name, tensor in full[part].items():
+            assert torch.equal(tensor, mine[part][name]), f"{part}.{name}"
+    fields, rows = read_log(out / "horizon.csv")
+    assert [int(float(r[0])) for r in rows] == [0, 3, 6]
+    shares = [float(r[fields.index("toward_share")]) for r in rows]
+    assert all(0.0 < s < 1.0 for s in shares) and len(set(shares)) == 3  # the ranking is re-measured as V trains
+
+    def value_losses(path: Path) -> list[str]:
+        head, body = read_log(path)
+        return [r[head.index("value/loss")] for r in body]
+
+    assert value_losses(run / "metrics.csv") == value_losses(out / "metrics.csv")  # row for row, steps 1-6
+    assert (out / "horizon.png").stat().st_size > 0
+    assert vh.main([*common, "--steps", "6", "--out", str(tmp_path / "joint"), "--preset", "authors"]) == 2
+
+
 def test_hiql_from_jax_reproduces_ogbench_hiql_outputs():
     """The fixture holds a tiny network of OGBench's JAX HIQL and what *their* code computes with it."""
     convert = benchmark_module("reference/hiql_from_jax").convert

@@ -379,6 +379,20 @@ class CoGHPAgent:
         return sub_loss + act_loss + dec_loss, info
 
     # ---- update --------------------------------------------------------------------------
+    def value_step(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The alternating scheme's value step: an Adam step on the value loss, then the Polyak target.
+
+        It reads only the batch's value fields, never the policy: a run of value steps alone trains the
+        same value as the full alternating update on the same batches (benchmarks/value_horizon.py).
+        """
+        v_loss, info = self.value_loss(b)
+        opt = self.optimizers["value"]
+        opt.zero_grad(set_to_none=True)
+        v_loss.backward()
+        opt.step()
+        polyak_update(self.target_heads, self.value.heads, self.cfg.tau)
+        return info
+
     def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One update under `cfg.update_scheme`. Metrics stay 0-d tensors (no device sync per step)."""
         b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)
@@ -391,11 +405,7 @@ class CoGHPAgent:
             polyak_update(self.target_heads, self.value.heads, self.cfg.tau)  # from the pre-step weights
             opts["joint"].step()
         else:
-            v_loss, info = self.value_loss(b)
-            opts["value"].zero_grad(set_to_none=True)
-            v_loss.backward()
-            opts["value"].step()
-            polyak_update(self.target_heads, self.value.heads, self.cfg.tau)
+            info = self.value_step(b)
             a_loss, a_info = self.actor_loss(b)
             opts["actor"].zero_grad(set_to_none=True)
             a_loss.backward()
