@@ -142,7 +142,7 @@ def test_shipped_policies_come_from_the_installed_share_directory(tmp_path):
     assert Path(out[0]).is_relative_to(site)
     share = prefix / "share" / "coghp_ros" / "policies"
     assert out[1:] == [str(share / "pointmaze-medium-navigate"), str(share / "antmaze-medium-navigate")]
-    for name in ("pointmaze-medium-navigate", "antmaze-medium-navigate"):
+    for name in ("pointmaze-medium-navigate", "pointmaze-medium-navigate-mixture", "antmaze-medium-navigate"):
         assert (share / name / "policy.json").read_bytes() == (REPO / "policies" / name / "policy.json").read_bytes()
 
 
