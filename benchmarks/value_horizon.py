@@ -32,6 +32,7 @@ from tqdm import tqdm
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from branch_diagnostic import bfs_path, split_pairs, value_ranking  # noqa: E402
 
+from coghp_core.agents import get_agent  # noqa: E402
 from coghp_core.checkpoint import CHECKPOINT_NAME, build_agent, load_checkpoint, save_checkpoint  # noqa: E402
 from coghp_core.data.dataset import load as load_dataset  # noqa: E402
 from coghp_core.envs import make_env  # noqa: E402
@@ -52,8 +53,6 @@ def start_agent(out: Path, source: str | None, spec: TrainSpec, obs_dim: int, ac
         rng.bit_generator.state = payload["np_rng"]
         elapsed = float(payload.get("wall_time", 0.0))
     else:
-        from coghp_core.agents import get_agent
-
         agent = get_agent(spec.agent)[0](obs_dim, action_dim, make_config(spec), seed=spec.seed)
         rng, elapsed = np.random.default_rng(spec.seed), 0.0
     if getattr(agent.cfg, "update_scheme", None) != "alternating":
@@ -80,8 +79,7 @@ def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray]) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    d = np.genfromtxt(horizon_csv, delimiter=",", names=True)
-    d = np.atleast_1d(d)
+    d = np.atleast_1d(np.genfromtxt(horizon_csv, delimiter=",", names=True))
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     a.plot(d["step"], d["toward_adv"], "o-", label="pairs toward the goal")
     a.plot(d["step"], d["away_adv"], "s-", label="pairs away (into the dead end)")
@@ -149,7 +147,8 @@ def run(args: argparse.Namespace) -> Path:
                           f"toward share {row['toward_share'] * 100:.0f} %")
                 save()
     bar.close()
-    save()
+    if agent.step % args.check_every:  # a check step has just saved
+        save()
     horizon.close()
     metrics.close()
     png = plot(out / "horizon.csv", out / "horizon.png", path)

@@ -132,8 +132,8 @@ def test_value_horizon_trains_the_value_of_the_full_paper_run_and_continues_exac
                           precision="fp32", tensorboard=False), show_progress=False)
     out = tmp_path / "horizon"
     common = ["--seed", "3", "--check-every", "3", "--log-every", "1", "--point", "19.4", "18.0", "--radius", "3.0",
-              "--dataset-dir",
-              str(tiny_pointmaze), "--out", str(out), *[a for k, v in small.items() for a in ("--set", f"{k}={v}")]]
+              "--dataset-dir", str(tiny_pointmaze), "--out", str(out),
+              *[a for k, v in small.items() for a in ("--set", f"{k}={v}")]]
     assert vh.main([*common, "--steps", "3"]) == 0
     assert vh.main([*common, "--steps", "6"]) == 0  # continues from OUT's checkpoint
     full, mine = load_checkpoint(run)["state"], load_checkpoint(out)["state"]
