@@ -9,7 +9,8 @@ H1  the value's ranking: for the dataset pairs (s, s_k) near the point, k = the 
     steps, split by whether s_k lies toward the goal along the maze's BFS path or away from it:
     count, mean A^h = V(s_k, g) - V(s, g), mean clipped AWR weight exp(beta A^h) and the share of
     the total weight each mode gets, for the task's goal g; then V(., g) along the BFS path from
-    the task's start to its goal.
+    the task's start to its goal. Beside them the same under a reference value, -(1 - gamma^n) / (1 - gamma)
+    with n the steps of the BFS path at the dataset's mean speed: where a converged value is headed.
 H2  what the subgoal head sees of the goal: cosine similarity of e_g = phi([s; g]) for the task's
     goal with e_g for goals in the dead end and goals past the wall, and which mode the generated
     z_1 points to for each of a fixed set of goals.
@@ -95,12 +96,8 @@ def split_pairs(data: dict[str, np.ndarray], maze, point: np.ndarray, goal_xy: n
     return s, t, (t[:, :2] - s[:, :2]) @ toward_dir > 0
 
 
-def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
-                  goal_xy: np.ndarray) -> dict:
-    """H1: per mode, the pairs' advantage A^h for the goal and their clipped AWR weights; V along the path."""
-    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
-    alpha, clip, _ = awr_settings(agent.cfg)
-    adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
+def mode_stats(adv: np.ndarray, toward: np.ndarray, alpha: float, clip: float) -> dict:
+    """Per mode (toward / away): pairs, mean A^h, mean clipped weight exp(alpha A^h), share clipped, weight share."""
     w = np.minimum(np.exp(alpha * adv), clip)
     modes = {}
     for name, mask in (("toward", toward), ("away", ~toward)):
@@ -109,9 +106,53 @@ def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path:
                        "mean_weight": float(w[mask].mean()) if n else None,
                        "clipped": float((w[mask] >= clip).mean()) if n else None,
                        "weight_share": float(w[mask].sum() / max(w.sum(), 1e-9))}
+    return modes
+
+
+def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
+                  goal_xy: np.ndarray) -> dict:
+    """H1: per mode, the pairs' advantage A^h for the goal and their clipped AWR weights; V along the path."""
+    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
+    alpha, clip, _ = awr_settings(agent.cfg)
+    adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
     along = value(agent, np.asarray(path), np.tile(goal_xy, (len(path), 1)))
-    return {"H1_modes": modes,
+    return {"H1_modes": mode_stats(adv, toward, alpha, clip),
             "H1_value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, along)]}
+
+
+def geodesic(maze, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
+    """Path length (maze units) from each xy to the goal along the environment's BFS oracle: straight to the
+    oracle's next cell centre, then one cell width per remaining cell."""
+    unit = float(np.linalg.norm(np.subtract(maze.ij_to_xy((0, 1)), maze.ij_to_xy((0, 0)))))
+    next_cell: dict = {}  # the oracle's subgoal depends only on the cell
+    out = np.empty(len(xy))
+    for n, p in enumerate(np.asarray(xy, float)[:, :2]):
+        ij = maze.xy_to_ij(p)
+        if ij not in next_cell:
+            sub, bfs = maze.get_oracle_subgoal(p, goal_xy)
+            next_cell[ij] = (np.asarray(sub, float), bfs[maze.xy_to_ij(sub)])
+        sub, cells = next_cell[ij]
+        out[n] = np.linalg.norm(p - sub) + unit * cells
+    return out
+
+
+def reference_ranking(maze, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
+                      goal_xy: np.ndarray, speed: float, discount: float, alpha: float, clip: float) -> dict:
+    """H1 under a reference value: -(1 - discount^n) / (1 - discount) for n = geodesic / speed steps, the value
+    of following the BFS path at the dataset's mean speed (units per step), where a converged value is headed."""
+    def v_ref(xy: np.ndarray) -> np.ndarray:
+        return -(1 - discount ** (geodesic(maze, xy, goal_xy) / speed)) / (1 - discount)
+
+    adv = v_ref(t) - v_ref(s) if len(s) else np.zeros(0)
+    return {"speed": speed, "modes": mode_stats(adv, toward, alpha, clip),
+            "value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, v_ref(np.asarray(path)))]}
+
+
+def mean_speed(data: dict[str, np.ndarray]) -> float:
+    """The dataset's mean distance moved per step (x, y), within trajectories."""
+    xy = data["observations"][:, :2]
+    inside = ~data["terminals"][:-1].astype(bool)
+    return float(np.linalg.norm(xy[1:] - xy[:-1], axis=1)[inside].mean())
 
 
 def cos(a: np.ndarray, b: np.ndarray) -> float:
@@ -160,7 +201,11 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
 
     # H1: the two modes of the relabelled targets at the point, and their advantages for the goal.
     s, t, toward = split_pairs(data, maze, point, goal_xy, radius, cfg.subgoal_steps)
-    out.update(value_ranking(agent, s, t, toward, bfs_path(maze, start_xy, goal_xy), goal_xy))
+    path = bfs_path(maze, start_xy, goal_xy)
+    out.update(value_ranking(agent, s, t, toward, path, goal_xy))
+    alpha, clip, _ = awr_settings(cfg)
+    out["H1_reference"] = reference_ranking(maze, s, t, toward, path, goal_xy, mean_speed(data), cfg.discount,
+                                            alpha, clip)
     latent_dim = awr_settings(cfg)[2]
 
     # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
@@ -220,6 +265,10 @@ def report(d: dict) -> str:
         else:
             lines.append(f"    {name:7s}      0")
     lines.append("    V(., g) along the BFS path: " + ", ".join(f"{p} {v:.1f}" for p, v in d["H1_value_along_path"]))
+    ref = d["H1_reference"]
+    lines.append(f"    reference (BFS path at the data's {ref['speed']:.3f} units/step): " + ", ".join(
+        f"{name} A^h {m['mean_adv']:.3f}, share {m['weight_share'] * 100:.1f} %" for name, m in ref["modes"].items()
+        if m["pairs"]) + "; V: " + ", ".join(f"{v:.1f}" for _, v in ref["value_along_path"]))
     lines.append("H2  cos(e_g task goal, e_g cell): "
                  + ", ".join(f"{c} {v:.2f}" for c, v in d["H2_cos_task_goal_vs"].items()))
     lines.append("    z_1 = a toward + b away, per goal: "

@@ -16,11 +16,14 @@ OUT/checkpoint.pt is a `coghp train` checkpoint (untrained policy), so the diagn
 a rerun of the same command continues from it exactly; --from RUN starts from a training run's
 checkpoint instead (its value, target, value optimiser and batch RNG: the run's own value,
 continued). OUT/horizon.csv holds one row per check, OUT/metrics.csv the value loss every
---log-every updates (comparable row for row with the run's), OUT/horizon.png the plot.
+--log-every updates (comparable row for row with the run's), OUT/reference.json the same measures under
+the reference value (branch_diagnostic.reference_ranking: the BFS path at the data's mean speed, where a
+converged value is headed), OUT/horizon.png the plot, the reference dashed.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -30,7 +33,8 @@ import torch
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from branch_diagnostic import bfs_path, split_pairs, value_ranking  # noqa: E402
+from branch_diagnostic import (  # noqa: E402
+    awr_settings, bfs_path, mean_speed, reference_ranking, split_pairs, value_ranking)
 
 from coghp_core.agents import get_agent  # noqa: E402
 from coghp_core.checkpoint import CHECKPOINT_NAME, build_agent, load_checkpoint, save_checkpoint  # noqa: E402
@@ -74,25 +78,29 @@ def check_row(agent, pairs, path, goal_xy: np.ndarray) -> dict[str, float]:
     return row
 
 
-def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray]) -> Path:
+def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: dict) -> Path:
+    """A^h per mode and V along the path over the checks, with the reference value's (dashed)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     d = np.atleast_1d(np.genfromtxt(horizon_csv, delimiter=",", names=True))
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    a.plot(d["step"], d["toward_adv"], "o-", label="pairs toward the goal")
-    a.plot(d["step"], d["away_adv"], "s-", label="pairs away (into the dead end)")
+    for key, marker, colour, label in (("toward", "o-", "C0", "pairs toward the goal"),
+                                       ("away", "s-", "C1", "pairs away (into the dead end)")):
+        a.plot(d["step"], d[f"{key}_adv"], marker, color=colour, label=label)
+        a.axhline(reference["modes"][key]["mean_adv"], color=colour, ls="--", lw=1)
     a.axhline(0, color="0.6", lw=0.8)
     a.set_xlabel("value updates")
     a.set_ylabel("mean A^h at the point")
     a.legend()
-    a.set_title("H1: which branch the value prefers")
+    a.set_title("H1: which branch the value prefers (dashed: reference)")
     cols = [n for n in d.dtype.names if n.startswith("v") and n[1:].isdigit()]
     cmap = plt.get_cmap("viridis")
     for i, row in enumerate(d):
         b.plot(range(len(cols)), [row[c] for c in cols], color=cmap(i / max(len(d) - 1, 1)),
                label=f"{int(row['step'])}" if i in (0, len(d) - 1) else None)
+    b.plot(range(len(cols)), [v for _, v in reference["value_along_path"][:len(cols)]], "k--", label="reference")
     b.set_xticks(range(len(cols)), [f"({p[0]:.0f},{p[1]:.0f})" for p in path[:len(cols)]], rotation=60, fontsize=7)
     b.set_xlabel("BFS path, start to goal")
     b.set_ylabel("V(., g)")
@@ -118,6 +126,9 @@ def run(args: argparse.Namespace) -> Path:
     start_xy, goal_xy = (np.asarray(maze.ij_to_xy(info[k]), float) for k in ("init_ij", "goal_ij"))
     pairs = split_pairs(train_ds, maze, np.asarray(args.point, float), goal_xy, args.radius, agent.cfg.subgoal_steps)
     path = bfs_path(maze, start_xy, goal_xy)
+    alpha, clip, _ = awr_settings(agent.cfg)
+    reference = reference_ranking(maze, *pairs, path, goal_xy, mean_speed(train_ds), agent.cfg.discount, alpha, clip)
+    (out / "reference.json").write_text(json.dumps(reference, indent=2) + "\n")
     resumed = agent.step if (out / CHECKPOINT_NAME).exists() else None
     horizon, metrics = MetricsLog(out / "horizon.csv", resumed), MetricsLog(out / "metrics.csv", resumed)
     sampler = sampler_for(agent.cfg, train_ds)
@@ -151,7 +162,7 @@ def run(args: argparse.Namespace) -> Path:
         save()
     horizon.close()
     metrics.close()
-    png = plot(out / "horizon.csv", out / "horizon.png", path)
+    png = plot(out / "horizon.csv", out / "horizon.png", path, reference)
     print(f"{'stopped' if flag.stop else 'done'} at step {agent.step}: {png}")
     return out
 

@@ -78,6 +78,35 @@ def test_branch_pairs_take_k_steps_ahead_clipped_at_the_trajectory_end():
     assert t[:, 0].tolist() == [4.0, 4.0, 4.0]  # 3 + 2 and 4 + 2 clip at the end of their trajectory (4)
 
 
+def test_reference_value_follows_the_maze_not_the_crow_and_the_data_speed_stays_within_trajectories():
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import bfs_path, geodesic, mean_speed, reference_ranking
+
+    from coghp_core.envs import make_env
+
+    maze = make_env("pointmaze-medium-navigate-v0").unwrapped
+    start, goal = (np.asarray(maze.ij_to_xy(c), float) for c in ((6, 5), (6, 1)))  # task 4
+    path = bfs_path(maze, start, goal)
+    assert geodesic(maze, np.asarray(path), goal).tolist() == [4.0 * (len(path) - 1 - i) for i in range(len(path))]
+    assert len(path) == 11  # ten cells around the wall, against four as the crow flies
+    # Off the cell centre: the path leaves the start cell eastward, so east of the centre is nearer.
+    assert geodesic(maze, np.array([[17.0, 20.0], [15.0, 20.0]]), goal).tolist() == [39.0, 41.0]
+    s = np.array([[16.0, 20.0], [16.0, 20.0]])
+    t = np.array([[17.5, 20.0], [14.5, 20.0]])  # toward the corridor, into the dead end (both in the start cell)
+    ref = reference_ranking(maze, s, t, np.array([True, False]), path, goal, speed=0.2, discount=0.99,
+                            alpha=3.0, clip=100.0)
+    g = 0.99
+    assert ref["modes"]["toward"]["mean_adv"] == pytest.approx((g ** 192.5 - g ** 200) / (1 - g))
+    assert ref["modes"]["away"]["mean_adv"] == pytest.approx((g ** 207.5 - g ** 200) / (1 - g))
+    assert ref["modes"]["toward"]["weight_share"] > 0.9
+    assert ref["value_along_path"][-1][1] == 0.0
+    assert ref["value_along_path"][0][1] == pytest.approx(-(1 - g ** 200) / (1 - g))
+    # Two trajectories, 0 -> 1 -> 3 and 10 -> 10.5: the jump between them is not a step.
+    data = {"observations": np.array([[0.0, 0], [1, 0], [3, 0], [10, 0], [10.5, 0]]),
+            "terminals": np.array([0, 0, 1, 0, 1])}
+    assert mean_speed(data) == pytest.approx(3.5 / 3)
+
+
 def test_branch_diagnostic_splits_the_pairs_and_follows_the_bfs_path(tiny_pointmaze, tmp_path):
     sys.path.insert(0, str(DEVICE_CHECK.parent))
     from branch_diagnostic import diagnose
