@@ -10,7 +10,9 @@ H1  the value's ranking: for the dataset pairs (s, s_k) near the point, k = the 
     count, mean A^h = V(s_k, g) - V(s, g), mean clipped AWR weight exp(beta A^h) and the share of
     the total weight each mode gets, for the task's goal g; then V(., g) along the BFS path from
     the task's start to its goal. Beside them the same under a reference value, -(1 - gamma^n) / (1 - gamma)
-    with n the steps of the BFS path at the dataset's mean speed: where a converged value is headed.
+    with n the steps of the BFS path at the dataset's mean speed. Its ranking at a dead end is the one any
+    Bellman-consistent value gives (every way out passes the corridor); its level bounds an expectile
+    value's from above (the data do not take the shortest path).
 H2  what the subgoal head sees of the goal: cosine similarity of e_g = phi([s; g]) for the task's
     goal with e_g for goals in the dead end and goals past the wall, and which mode the generated
     z_1 points to for each of a fixed set of goals.
@@ -139,7 +141,8 @@ def geodesic(maze, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
 def reference_ranking(maze, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
                       goal_xy: np.ndarray, speed: float, discount: float, alpha: float, clip: float) -> dict:
     """H1 under a reference value: -(1 - discount^n) / (1 - discount) for n = geodesic / speed steps, the value
-    of following the BFS path at the dataset's mean speed (units per step), where a converged value is headed."""
+    of following the BFS path at the dataset's mean speed (units per step): the ranking a Bellman-consistent
+    value gives at a dead end, and an upper bound on an expectile value's level."""
     def v_ref(xy: np.ndarray) -> np.ndarray:
         return -(1 - discount ** (geodesic(maze, xy, goal_xy) / speed)) / (1 - discount)
 

@@ -17,8 +17,8 @@ a rerun of the same command continues from it exactly; --from RUN starts from a 
 checkpoint instead (its value, target, value optimiser and batch RNG: the run's own value,
 continued). OUT/horizon.csv holds one row per check, OUT/metrics.csv the value loss every
 --log-every updates (comparable row for row with the run's), OUT/reference.json the same measures under
-the reference value (branch_diagnostic.reference_ranking: the BFS path at the data's mean speed, where a
-converged value is headed), OUT/horizon.png the plot, the reference dashed.
+the reference value (branch_diagnostic.reference_ranking: the shortest path at the data's mean speed, whose
+ranking at a dead end any Bellman-consistent value shares), OUT/horizon.png the plot, the reference dashed.
 """
 from __future__ import annotations
 
