@@ -554,9 +554,13 @@ def test_a_late_node_gets_the_latched_goal_and_sigint_stops_safely(ros_env, clie
         np.testing.assert_array_equal(client.actions[-1], reference.act(obs, GOAL).action)
         acted = len(client.actions)
         proc.send_signal(signal.SIGINT)
-        client.spin_until(lambda: len(client.actions) > acted, "the stop action on SIGINT")
-        np.testing.assert_array_equal(client.actions[-1], STOP)
+        client.spin_until(lambda: len(client.actions) > acted and np.array_equal(client.actions[-1], STOP),
+                          "the stop action on SIGINT")
         assert proc.wait(WAIT) == 0
+        client.executor.spin_once(timeout_sec=0.2)
+        np.testing.assert_array_equal(client.actions[-1], STOP)  # the stop is the last action
+        for action in client.actions[acted:-1]:  # observations still in flight at the signal act as usual
+            np.testing.assert_array_equal(action, reference.act(obs, GOAL).action)
         assert "Traceback" not in proc.stdout.read()
 
 
