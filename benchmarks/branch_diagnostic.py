@@ -206,10 +206,9 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
     s, t, toward = split_pairs(data, maze, point, goal_xy, radius, cfg.subgoal_steps)
     path = bfs_path(maze, start_xy, goal_xy)
     out.update(value_ranking(agent, s, t, toward, path, goal_xy))
-    alpha, clip, _ = awr_settings(cfg)
+    alpha, clip, latent_dim = awr_settings(cfg)
     out["H1_reference"] = reference_ranking(maze, s, t, toward, path, goal_xy, mean_speed(data), cfg.discount,
                                             alpha, clip)
-    latent_dim = awr_settings(cfg)[2]
 
     # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
     here = point[None].astype(np.float32)
