@@ -36,6 +36,7 @@ import torch
 from coghp_core.checkpoint import build_agent, load_checkpoint
 from coghp_core.data.dataset import load as load_dataset
 from coghp_core.envs import make_env, reset_env
+from coghp_core.maze_geodesic import MazeGeodesic, reference_value
 
 # pointmaze-medium: the task-4 start's dead end, goals in the west column (all fail there at 25 k)
 # and controls elsewhere, as maze cells (i, j).
@@ -122,29 +123,15 @@ def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path:
             "H1_value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, along)]}
 
 
-def geodesic(maze, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
-    """Path length (maze units) from each xy to the goal along the environment's BFS oracle: straight to the
-    oracle's next cell centre, then one cell width per remaining cell."""
-    unit = float(np.linalg.norm(np.subtract(maze.ij_to_xy((0, 1)), maze.ij_to_xy((0, 0)))))
-    next_cell: dict = {}  # the oracle's subgoal depends only on the cell
-    out = np.empty(len(xy))
-    for n, p in enumerate(np.asarray(xy, float)[:, :2]):
-        ij = maze.xy_to_ij(p)
-        if ij not in next_cell:
-            sub, bfs = maze.get_oracle_subgoal(p, goal_xy)
-            next_cell[ij] = (np.asarray(sub, float), bfs[maze.xy_to_ij(sub)])
-        sub, cells = next_cell[ij]
-        out[n] = np.linalg.norm(p - sub) + unit * cells
-    return out
-
-
 def reference_ranking(maze, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
                       goal_xy: np.ndarray, speed: float, discount: float, alpha: float, clip: float) -> dict:
-    """H1 under a reference value: -(1 - discount^n) / (1 - discount) for n = geodesic / speed steps, the value
-    of following the BFS path at the dataset's mean speed (units per step): the ranking a Bellman-consistent
-    value gives at a dead end, and an upper bound on an expectile value's level."""
+    """H1 under a reference value: -(1 - discount^n) / (1 - discount) for n = oracle path length / speed steps,
+    the value of following the BFS path at the dataset's mean speed (units per step): the ranking a
+    Bellman-consistent value gives at a dead end, and an upper bound on an expectile value's level."""
+    geo = MazeGeodesic(maze)
+
     def v_ref(xy: np.ndarray) -> np.ndarray:
-        return -(1 - discount ** (geodesic(maze, xy, goal_xy) / speed)) / (1 - discount)
+        return reference_value(geo.distance(xy, goal_xy), speed, discount)
 
     adv = v_ref(t) - v_ref(s) if len(s) else np.zeros(0)
     return {"speed": speed, "modes": mode_stats(adv, toward, alpha, clip),

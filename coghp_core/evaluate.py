@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from coghp_core.agents import agent_entry
+from coghp_core.agents import agent_entry, hierarchical_names
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import CheckpointError, ConfigError
@@ -96,7 +96,7 @@ def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, su
         raise CheckpointError(f"{path} does not exist: pass a run directory, its checkpoint.pt, or a policy "
                               "directory made by `coghp export`") from exc
     if subgoal_noise and not agent_entry(payload["agent"]).hierarchical:
-        raise ConfigError(f"--subgoal-noise needs a hierarchical agent (coghp, coghp-separate, hiql); {path} is "
+        raise ConfigError(f"--subgoal-noise needs a hierarchical agent ({hierarchical_names()}); {path} is "
                           f"{payload['agent']}")
     agent = build_agent(payload, with_optimizers=False)
     return Evaluable(agent_act_fn(agent, temperature, seed, subgoal_noise), payload["env_name"], payload["agent"],

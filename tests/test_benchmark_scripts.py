@@ -78,19 +78,16 @@ def test_branch_pairs_take_k_steps_ahead_clipped_at_the_trajectory_end():
     assert t[:, 0].tolist() == [4.0, 4.0, 4.0]  # 3 + 2 and 4 + 2 clip at the end of their trajectory (4)
 
 
-def test_reference_value_follows_the_maze_not_the_crow_and_the_data_speed_stays_within_trajectories():
+def test_reference_ranking_prefers_the_way_out_and_the_data_speed_stays_within_trajectories():
+    """The path lengths themselves: tests/test_maze_geodesic.py."""
     sys.path.insert(0, str(DEVICE_CHECK.parent))
-    from branch_diagnostic import bfs_path, geodesic, mean_speed, reference_ranking
+    from branch_diagnostic import bfs_path, mean_speed, reference_ranking
 
     from coghp_core.envs import make_env
 
     maze = make_env("pointmaze-medium-navigate-v0").unwrapped
     start, goal = (np.asarray(maze.ij_to_xy(c), float) for c in ((6, 5), (6, 1)))  # task 4
     path = bfs_path(maze, start, goal)
-    assert geodesic(maze, np.asarray(path), goal).tolist() == [4.0 * (len(path) - 1 - i) for i in range(len(path))]
-    assert len(path) == 11  # ten cells around the wall, against four as the crow flies
-    # Off the cell centre: the path leaves the start cell eastward, so east of the centre is nearer.
-    assert geodesic(maze, np.array([[17.0, 20.0], [15.0, 20.0]]), goal).tolist() == [39.0, 41.0]
     s = np.array([[16.0, 20.0], [16.0, 20.0]])
     t = np.array([[17.5, 20.0], [14.5, 20.0]])  # toward the corridor, into the dead end (both in the start cell)
     ref = reference_ranking(maze, s, t, np.array([True, False]), path, goal, speed=0.2, discount=0.99,

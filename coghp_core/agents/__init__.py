@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.agents.coghp_oracle import CoGHPOracleAgent, CoGHPOracleConfig
 from coghp_core.agents.coghp_separate import CoGHPSeparateAgent, CoGHPSeparateConfig
 from coghp_core.agents.crl import CRLAgent, CRLConfig
 from coghp_core.agents.gcbc import GCBCAgent, GCBCConfig
@@ -40,6 +41,8 @@ class AgentEntry:
 AGENTS: dict[str, AgentEntry] = {
     "coghp": AgentEntry(CoGHPAgent, CoGHPConfig, goal_sampler, True, "coghp", lean_export=True),
     "coghp-separate": AgentEntry(CoGHPSeparateAgent, CoGHPSeparateConfig, goal_sampler, True, "coghp"),  # ablation
+    # Diagnostic: subgoal weights from the maze's BFS oracle (the branch-stall issue); acts as "coghp" does.
+    "coghp-oracle": AgentEntry(CoGHPOracleAgent, CoGHPOracleConfig, goal_sampler, True, "coghp"),
     # Baselines (OGBench's algorithms): coghp_core/agents/<name>.py
     "gcbc": AgentEntry(GCBCAgent, GCBCConfig, goal_sampler, False, "ogbench"),
     "gcivl": AgentEntry(GCIVLAgent, GCIVLConfig, goal_sampler, False, "ogbench"),
@@ -60,6 +63,11 @@ def get_agent(name: str) -> tuple[type, type]:
     """(agent class, config class) of a registered agent."""
     entry = agent_entry(name)
     return entry.agent, entry.config
+
+
+def hierarchical_names() -> str:
+    """The agents that generate subgoals, for messages: "coghp, coghp-separate, ..."."""
+    return ", ".join(n for n, e in AGENTS.items() if e.hierarchical)
 
 
 def entry_for_config(cfg: Any) -> AgentEntry:

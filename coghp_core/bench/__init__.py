@@ -5,7 +5,7 @@
 A suite is a TOML file (see benchmarks/suites/). Each method is an agent with a preset and config
 overrides; a method with `from = "LABEL"` trains nothing and re-evaluates LABEL's runs with
 Gaussian noise of std `eval_subgoal_noise` added to every generated subgoal latent (hierarchical
-agents: coghp, coghp-separate, hiql; `coghp eval --subgoal-noise`, the paper's "-noise" ablation).
+agents: coghp, coghp-separate, coghp-oracle, hiql; `coghp eval --subgoal-noise`, the paper's "-noise" ablation).
 
 Each cell runs `coghp train` (with periodic evaluation for the learning curves) and then
 `coghp eval --json` in its own process, at most --jobs at a time (or as Ray tasks with --ray

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coghp_core.agents import agent_entry
+from coghp_core.agents import agent_entry, hierarchical_names
 from coghp_core.errors import ConfigError
 
 RESULT_NAME = "result.json"
@@ -85,7 +85,7 @@ def load_suite(path: str | Path) -> Suite:
             if src is None or src.source is not None:
                 raise ConfigError(f"{p}: method {m.label!r} re-evaluates {m.source!r}, which is not a training method")
             if m.eval_subgoal_noise and not agent_entry(src.agent).hierarchical:
-                raise ConfigError(f"{p}: subgoal noise needs a hierarchical agent (coghp, coghp-separate, hiql), "
+                raise ConfigError(f"{p}: subgoal noise needs a hierarchical agent ({hierarchical_names()}), "
                                   f"{m.source!r} is {src.agent}")
     suite = Suite(name=raw["name"], envs=list(raw["envs"]), seeds=[int(s) for s in raw["seeds"]],
                   steps=int(raw["steps"]), methods=methods, path=str(p),

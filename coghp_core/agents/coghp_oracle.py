@@ -1,0 +1,69 @@
+"""CoGHP with an oracle subgoal critic: a diagnostic ablation for the branch-stall issue, not a method.
+
+Everything is CoGHP's (value, phi, policy, action loss, decoder), except the advantage that weights
+the subgoal losses: instead of the learned value it comes from the maze's own BFS oracle,
+
+    A^h = V_ref(s_i, g) - V_ref(s, g),   V_ref = -(1 - gamma^n) / (1 - gamma),  n = path length / speed,
+
+the value of walking the oracle's shortest path at the dataset's mean speed (coghp_core.maze_geodesic).
+At a dead end it ranks the way out above the way in, as any Bellman-consistent value does. The value
+is still trained as in CoGHP (phi is the latent space, A^l uses it); under the alternating update it
+is bit for bit the value of a `coghp` run with the same seed. So a run of this agent answers: with
+subgoal weights from a value that ranks the branch right, does the chain stop stalling? It reads
+privileged state (x, y and the maze), so its policies are for analysis, not deployment.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.env_names import parse_env_name
+from coghp_core.errors import ConfigError
+from coghp_core.maze_geodesic import MazeGeodesic, reference_value
+
+
+@dataclass
+class CoGHPOracleConfig(CoGHPConfig):
+    oracle_env: str = "pointmaze-medium-navigate-v0"  # the maze whose BFS oracle scores the subgoals
+    oracle_speed: float = 0.191  # units per step: the mean speed of the pointmaze-medium-navigate data
+
+    def validate(self) -> "CoGHPOracleConfig":
+        super().validate()
+        if not self.oracle_env or not parse_env_name(self.oracle_env).domain.endswith("maze"):
+            raise ConfigError(f"the oracle critic needs oracle_env = a maze dataset name (e.g. "
+                              f"pointmaze-medium-navigate-v0), got {self.oracle_env!r}")
+        if self.oracle_speed <= 0:
+            raise ConfigError(f"oracle_speed must be positive, got {self.oracle_speed}")
+        return self
+
+
+class CoGHPOracleAgent(CoGHPAgent):
+    name = "coghp-oracle"
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPOracleConfig, device: str | torch.device = "cpu",
+                 seed: int = 0):
+        super().__init__(obs_dim, action_dim, cfg, device, seed)
+        from coghp_core.envs import make_env  # MuJoCo, only for this ablation
+
+        env = make_env(cfg.oracle_env)
+        self.geodesic = MazeGeodesic(env.unwrapped)
+        env.close()
+
+    def reference_value(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """V_ref(s, g) for (N, obs) states and goals."""
+        dist = self.geodesic.distance(states.detach().cpu().double().numpy(), goals.detach().cpu().double().numpy())
+        v = reference_value(dist, self.cfg.oracle_speed, self.cfg.discount)
+        return torch.as_tensor(v, dtype=torch.float32, device=states.device)
+
+    @torch.no_grad()
+    def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
+                   phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A^h from the oracle's reference value (B, H) far->near; A^l from the learned value, as in CoGHP."""
+        _, adv_l = super().advantages(b, phi_goal, phi_near)
+        obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
+        bsz, h = targets.shape[:2]
+        v = self.reference_value(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
+                                 torch.cat([goals, goals.repeat_interleave(h, 0)]))
+        return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
