@@ -27,7 +27,7 @@ from coghp_core.maze_geodesic import MazeGeodesic, reference_value
 @dataclass
 class CoGHPOracleConfig(CoGHPConfig):
     oracle_env: str = "pointmaze-medium-navigate-v0"  # the maze whose BFS oracle scores the subgoals
-    oracle_speed: float = 0.191  # units per step: the mean speed of the pointmaze-medium-navigate data
+    oracle_speed: float = 0.191  # units per step: the pointmaze navigate data's mean speed (medium 0.191, large 0.190)
 
     def validate(self) -> "CoGHPOracleConfig":
         super().validate()
