@@ -73,9 +73,11 @@ class MetricsLog:
 
     def __init__(self, path: Path, resume_step: int | None):
         self.path, self.fields, self._file = path, None, None
+        self.last_step: float | None = None  # the step of the last row kept on resume
         if resume_step is not None and path.exists():
             self.fields, rows = read_log(path)
             kept = [r for r in rows if float(r[0]) <= resume_step]
+            self.last_step = float(kept[-1][0]) if kept else None
             buf = io.StringIO()
             csv.writer(buf).writerows([self.fields, *kept])
             atomic_write_text(path, buf.getvalue())

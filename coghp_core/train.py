@@ -355,6 +355,8 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
     t_last, steps_last = time.perf_counter(), agent.step
     try:
         with StopFlag() as flag:
+            if resumed and spec.eval_every and agent.step % spec.eval_every == 0 and evals.last_step != agent.step:
+                run_periodic_eval(agent, spec, evals, writer)  # the one a failed evaluation left undone (below)
             while agent.step < spec.steps and not flag.stop:
                 t0 = time.perf_counter()
                 info = agent.update(sampler.sample(cfg.batch_size, np_rng))
@@ -383,7 +385,11 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
                     bar.set_postfix({k.split("/")[0][:3] + "_" + k.split("/")[1][:4]: f"{v:.3g}"
                                      for k, v in info.items() if k.endswith("loss")})
                 if spec.eval_every and agent.step % spec.eval_every == 0:
-                    run_periodic_eval(agent, spec, evals, writer)
+                    try:
+                        run_periodic_eval(agent, spec, evals, writer)
+                    except Exception:
+                        checkpoint()  # the updates are sound: keep them, and a resume evaluates this step first
+                        raise
                 if agent.step % spec.ckpt_every == 0:
                     checkpoint()
             checkpoint()

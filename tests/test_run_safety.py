@@ -351,3 +351,27 @@ def test_resuming_a_cuda_run_without_cuda_names_the_device_not_a_damaged_file(ti
     (run / "config.json").write_text(json.dumps(saved))
     code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
     assert code == 2 and "no CUDA GPU" in one_line(err) and "damaged" not in err
+
+
+def test_a_failing_periodic_evaluation_keeps_its_updates_and_a_resume_runs_it(tiny_pointmaze, tmp_path, monkeypatch):
+    """A crash inside an evaluation (here an import error, as from code changed under a live run) used to
+    lose every update since the last checkpoint; now the run is checkpointed at that step and resumes there."""
+    import coghp_core.evaluate as evaluate_mod
+
+    def broken(agent, env_name, **kw):
+        raise ImportError("cannot import name 'x'")
+
+    monkeypatch.setattr(evaluate_mod, "evaluate", broken)
+    with pytest.raises(ImportError):
+        train(TrainSpec(env_name=ENV, steps=6, dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "run"),
+                        overrides=dict(SMALL), log_every=1, ckpt_every=100, eval_every=3, threads=1, precision="fp32",
+                        tensorboard=False), show_progress=False)
+    run = tmp_path / "run"
+    assert load_checkpoint(run)["step"] == 3
+    monkeypatch.setattr(evaluate_mod, "evaluate", lambda agent, env_name, **kw: {
+        "overall": agent.step / 10, "tasks": {t: {"success": 0.5} for t in range(1, 6)}})
+    train(TrainSpec(env_name=ENV, steps=6), resume=str(run), show_progress=False)
+    with (run / "eval.csv").open() as f:
+        rows = [(int(r["step"]), float(r["overall"])) for r in csv.DictReader(f)]
+    assert rows == [(3, 0.3), (6, 0.6)]  # step 3 evaluated by the resumed run, before any update
+    assert steps_in(run / "metrics.csv") == [1, 2, 3, 4, 5, 6]
