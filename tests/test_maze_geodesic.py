@@ -85,6 +85,13 @@ def test_oracle_critic_scores_subgoals_by_the_maze_and_actions_by_the_learned_va
     v = lambda p, g: -(1 - G ** (oracle_distance(maze, np.asarray(p), np.asarray(g)) / 0.2)) / (1 - G)  # noqa: E731
     np.testing.assert_allclose(adv_h[1].numpy(), [v(t[1, i], far) - v(s, far) for i in range(2)], rtol=1e-5)
     torch.testing.assert_close(adv_l, CoGHPAgent.advantages(agent, b)[1])  # A^l is CoGHP's
+    both = oracle_agent(oracle_speed=0.2, num_subgoals=2, oracle_levels="both")
+    adv_h_both, adv_l_both = both.advantages(b)
+    torch.testing.assert_close(adv_h_both, adv_h)
+    np.testing.assert_allclose(adv_l_both.numpy(), [v(b["next_observations"][i], t[i, -1]) - v(s, t[i, -1])
+                                                    for i in range(2)], rtol=1e-5)
+    with pytest.raises(ConfigError, match="oracle_levels"):
+        oracle_agent(oracle_levels="action")
     with pytest.raises(ConfigError, match="oracle_env = a maze"):
         oracle_agent(oracle_env="cube-single-play-v0")
 

@@ -9,7 +9,9 @@ the value of walking the oracle's shortest path at the dataset's mean speed (cog
 At a dead end it ranks the way out above the way in, as any Bellman-consistent value does. The value
 is still trained as in CoGHP (phi is the latent space, A^l uses it); under the alternating update it
 is bit for bit the value of a `coghp` run with the same seed. So a run of this agent answers: with
-subgoal weights from a value that ranks the branch right, does the chain stop stalling? It reads
+subgoal weights from a value that ranks the branch right, does the chain stop stalling? With
+`oracle_levels = "both"` the action's advantage A^l = V_ref(s', s_1) - V_ref(s, s_1) comes from the
+oracle too, which asks the same of the step toward the nearest subgoal. It reads
 privileged state (x, y and the maze), so its policies are for analysis, not deployment.
 """
 from __future__ import annotations
@@ -27,6 +29,7 @@ from coghp_core.maze_geodesic import MazeGeodesic, reference_value
 @dataclass
 class CoGHPOracleConfig(CoGHPConfig):
     oracle_env: str = "pointmaze-medium-navigate-v0"  # the maze whose BFS oracle scores the subgoals
+    oracle_levels: str = "subgoal"  # "subgoal": A^h from the oracle; "both": A^l = V_ref(s', s_1) - V_ref(s, s_1) too
     oracle_speed: float = 0.191  # units per step: the pointmaze navigate data's mean speed (medium 0.191, large 0.190)
 
     def validate(self) -> "CoGHPOracleConfig":
@@ -34,6 +37,8 @@ class CoGHPOracleConfig(CoGHPConfig):
         if not self.oracle_env or not parse_env_name(self.oracle_env).domain.endswith("maze"):
             raise ConfigError(f"the oracle critic needs oracle_env = a maze dataset name (e.g. "
                               f"pointmaze-medium-navigate-v0), got {self.oracle_env!r}")
+        if self.oracle_levels not in ("subgoal", "both"):
+            raise ConfigError(f"oracle_levels must be subgoal or both, got {self.oracle_levels!r}")
         if self.oracle_speed <= 0:
             raise ConfigError(f"oracle_speed must be positive, got {self.oracle_speed}")
         return self
@@ -60,10 +65,15 @@ class CoGHPOracleAgent(CoGHPAgent):
     @torch.no_grad()
     def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
                    phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """A^h from the oracle's reference value (B, H) far->near; A^l from the learned value, as in CoGHP."""
+        """A^h from the oracle's reference value (B, H) far->near; A^l from the learned value, as in CoGHP, or
+        with oracle_levels "both" from the reference value too."""
         _, adv_l = super().advantages(b, phi_goal, phi_near)
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         bsz, h = targets.shape[:2]
         v = self.reference_value(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
                                  torch.cat([goals, goals.repeat_interleave(h, 0)]))
+        if self.cfg.oracle_levels == "both":
+            near = targets[:, -1] if h else goals  # s_1, the action's goal
+            v_l = self.reference_value(torch.cat([b["next_observations"], obs]), torch.cat([near, near]))
+            adv_l = v_l[:bsz] - v_l[bsz:]
         return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
