@@ -43,8 +43,9 @@ class MazeGeodesic:
         xy = np.asarray(xy, float)[:, :2]
         goal_xy = np.broadcast_to(np.asarray(goal_xy, float)[..., :2], xy.shape)
         gi, gj = self.cells(goal_xy)
-        for cell in set(zip(gi.tolist(), gj.tolist())) - set(zip(*np.nonzero(self.tabulated))):
-            self._tabulate(*cell)
+        for cell in set(zip(gi.tolist(), gj.tolist())):
+            if not self.tabulated[cell]:
+                self._tabulate(*cell)
         i, j = self.cells(xy)
         return np.linalg.norm(xy - self.next_xy[gi, gj, i, j], axis=-1) + self.unit * self.cells_left[gi, gj, i, j]
 

@@ -67,7 +67,6 @@ class CoGHPOracleAgent(CoGHPAgent):
                    phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """A^h from the oracle's reference value (B, H) far->near; A^l from the learned value, as in CoGHP, or
         with oracle_levels "both" from the reference value too."""
-        _, adv_l = super().advantages(b, phi_goal, phi_near)
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         bsz, h = targets.shape[:2]
         v = self.reference_value(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
@@ -76,4 +75,6 @@ class CoGHPOracleAgent(CoGHPAgent):
             near = targets[:, -1] if h else goals  # s_1, the action's goal
             v_l = self.reference_value(torch.cat([b["next_observations"], obs]), torch.cat([near, near]))
             adv_l = v_l[:bsz] - v_l[bsz:]
+        else:  # A^l from the learned value, as in CoGHP
+            adv_l = super().advantages(b, phi_goal, phi_near)[1]
         return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
