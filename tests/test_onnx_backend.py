@@ -1,0 +1,141 @@
+"""The ONNX Runtime backend acts as the torch runtime does, to rounding, and refuses what it cannot trust."""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (pip install -r requirements.txt)")
+
+from coghp_core import onnx_backend  # noqa: E402
+from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig  # noqa: E402
+from coghp_core.errors import CheckpointError, CoGHPError  # noqa: E402
+from coghp_core.export import acting_state  # noqa: E402
+from coghp_core.onnx_backend import OnnxPolicy, export_onnx, probe_inputs  # noqa: E402
+from coghp_core.policy_format import read_meta, write_policy  # noqa: E402
+from coghp_core.runtime import Policy  # noqa: E402
+
+POLICIES = Path(__file__).resolve().parents[1] / "policies"
+SHIPPED = sorted(p.name for p in POLICIES.iterdir() if (p / "policy.json").is_file())
+TOL = 1e-5
+
+
+def assert_same(ref, out) -> None:
+    """Actions to 1e-5 absolute; subgoals and latents to 1e-5 of their largest magnitude (state units:
+    pointmaze subgoals reach ~20, where fp32 rounding alone is ~2e-6)."""
+    np.testing.assert_allclose(out.action, ref.action, rtol=0, atol=TOL)
+    for name in ("subgoals", "latents"):
+        a, b = getattr(ref, name), getattr(out, name)
+        assert a.shape == b.shape
+        np.testing.assert_allclose(b, a, rtol=0, atol=TOL * max(1.0, np.abs(a).max()), err_msg=name)
+
+
+def test_the_shipped_policies_are_all_here():
+    assert {"pointmaze-medium-navigate", "pointmaze-medium-navigate-mixture", "antmaze-medium-navigate",
+            "cube-single-noisy"} <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_onnx_acts_as_the_torch_runtime_on_every_shipped_policy(name, tmp_path):
+    policy = Policy.load(POLICIES / name)
+    model = export_onnx(policy, tmp_path / "policy.onnx")
+    onnx = OnnxPolicy.load(POLICIES / name, model=model)
+    pairs = probe_inputs(policy.meta, 8, seed=1)  # other inputs than the export's own check
+    refs, outs = [policy.act(o, g) for o, g in pairs], [onnx.act(o, g) for o, g in pairs]
+    for ref, out in zip(refs, outs):  # compared after all ran: an output must not change with the next call
+        assert_same(ref, out)
+    clipped = sum(int(np.isin(ref.action, (-1.0, 1.0)).any()) for ref in refs)
+    obs, goal = pairs[0]
+    assert onnx.act(obs, goal, decode_subgoals=False).subgoals is None
+    if name == "cube-single-noisy":  # its raw actions leave [-1, 1] on some of these inputs: the clip is checked
+        assert clipped > 0
+    if policy.meta.xy_indices is not None:  # the inherited goal helper
+        np.testing.assert_array_equal(onnx.goal_from_xy(3.5, -1.0), policy.goal_from_xy(3.5, -1.0))
+
+
+def test_a_longer_chain_in_forward_order_with_a_mixture_head_and_saturated_actions(tmp_path):
+    """Shipped policies have H = 1: here H = 3 checks the chain's order, generated near-first and
+    returned far -> near, the mixture's argmax per step, and the clip on actions far outside the bounds."""
+    cfg = CoGHPConfig.from_dict({"hidden_dims": [64, 64], "decoder_hidden_dims": [32], "num_subgoals": 3,
+                                 "generation_order": "forward", "subgoal_components": 3})
+    agent = CoGHPAgent(2, 2, cfg, seed=3)
+    with torch.no_grad():  # trained-sized outputs instead of the heads' small initial scale
+        agent.policy.action_head.net.net[-1].weight.mul_(300)
+        agent.policy.subgoal_head.net.net[-1].weight.mul_(100)
+    base = read_meta(POLICIES / "pointmaze-medium-navigate")
+    meta = dataclasses.replace(base, num_subgoals=3, feature_dim=cfg.feature_dim, config=cfg.to_dict())
+    policy = Policy.load(write_policy(tmp_path / "pol", meta, acting_state(agent)))
+    onnx = OnnxPolicy(policy.meta, export_onnx(policy, tmp_path / "policy.onnx").read_bytes())
+    outs = []
+    for obs, goal in probe_inputs(policy.meta, 6, seed=2):
+        ref = policy.act(obs, goal)
+        assert_same(ref, onnx.act(obs, goal))
+        outs.append(ref)
+    # Preconditions that make the comparison able to fail: distinct chain rows, actions past the bounds.
+    subgoals = np.stack([o.subgoals for o in outs])
+    assert np.abs(subgoals[:, 0] - subgoals[:, 2]).min() > 1e3 * TOL
+    assert np.isin(np.stack([o.action for o in outs]), (-1.0, 1.0)).any()
+    obs, goals = map(np.stack, zip(*probe_inputs(policy.meta, 6, seed=2)))
+    ref, out = policy.act_batch(obs, goals), onnx.act_batch(obs, goals)  # torch: the eager networks at batch 6
+    for key in ("actions", "subgoals", "latents"):
+        np.testing.assert_allclose(out[key], ref[key], rtol=0, atol=TOL * max(1.0, np.abs(ref[key]).max()))
+
+
+def test_a_graph_made_from_other_weights_is_refused(tmp_path):
+    # Same dimensions, other weights: without the recorded checksum this would load and act wrongly.
+    model = export_onnx(POLICIES / "pointmaze-medium-navigate", tmp_path / "policy.onnx")
+    with pytest.raises(CheckpointError, match="exported from other weights.*re-export it with python -m"):
+        OnnxPolicy.load(POLICIES / "pointmaze-medium-navigate-mixture", model=model)
+
+
+def test_export_checks_its_graph_and_writes_nothing_when_it_differs(tmp_path, monkeypatch):
+    monkeypatch.setattr(onnx_backend, "TOLERANCE", 0.0)  # rounding alone then counts as a difference
+    with pytest.raises(CheckpointError, match="differs from the torch runtime"):
+        export_onnx(POLICIES / "pointmaze-medium-navigate", tmp_path / "policy.onnx")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_uses_get_one_line_errors(tmp_path, monkeypatch):
+    with pytest.raises(CheckpointError, match="does not exist: export it with python -m coghp_core.onnx_backend"):
+        OnnxPolicy.load(POLICIES / "pointmaze-medium-navigate", model=tmp_path / "missing.onnx")
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(CheckpointError, match="is not a loadable ONNX model"):
+        OnnxPolicy.load(POLICIES / "pointmaze-medium-navigate", model=tmp_path / "junk.onnx")
+    with pytest.raises(ValueError, match="needs out=PATH"):  # a loaded Policy does not know its directory
+        export_onnx(Policy.load(POLICIES / "pointmaze-medium-navigate"))
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # as if not installed
+    with pytest.raises(CoGHPError, match="onnxruntime is not installed: pip install onnxruntime"):
+        OnnxPolicy(read_meta(POLICIES / "pointmaze-medium-navigate"), b"")
+
+
+def test_temperature_above_zero_is_refused(tmp_path):
+    model = export_onnx(POLICIES / "pointmaze-medium-navigate", tmp_path / "policy.onnx")
+    onnx = OnnxPolicy.load(POLICIES / "pointmaze-medium-navigate", model=model)
+    with pytest.raises(ValueError, match="temperature 0 only"):
+        onnx.act(np.zeros(2, np.float32), np.zeros(2, np.float32), temperature=0.5)
+
+
+def test_the_command_line_writes_a_checked_graph(tmp_path, capsys):
+    out = tmp_path / "g.onnx"
+    assert onnx_backend.main([str(POLICIES / "cube-single-noisy"), "--out", str(out)]) == 0
+    assert "checked against Policy.act" in capsys.readouterr().out
+    onnx = OnnxPolicy.load(POLICIES / "cube-single-noisy", model=out)
+    assert onnx.act(*probe_inputs(onnx.meta, 1)[0]).action.shape == (5,)
+
+
+def test_the_ros_controller_drives_an_onnx_policy_as_it_drives_the_torch_one(tmp_path):
+    from coghp_ros.controller import Controller
+
+    path = POLICIES / "pointmaze-medium-navigate"
+    policies = [Policy.load(path), OnnxPolicy.load(path, model=export_onnx(path, tmp_path / "policy.onnx"))]
+    actions = []
+    for policy in policies:
+        controller = Controller(policy, event_mode=True)
+        controller.set_goal([20.0, 3.0])
+        actions.append(controller.observe([4.0, 9.0], now=0.0).action)
+    np.testing.assert_allclose(actions[1], actions[0], rtol=0, atol=TOL)
+    assert np.abs(actions[0]).max() > 0.1  # a real action, not the stop action
