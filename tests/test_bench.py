@@ -1,8 +1,13 @@
 """`coghp bench`: a tiny suite runs end to end, writes the paper-style table, CSVs and curves, and a
 rerun skips finished cells; interrupted cells resume; the Ray path runs where Ray can start."""
+import contextlib
 import csv
 import json
+import os
+import signal
 import subprocess
+import sys
+import time
 
 import pytest
 
@@ -77,7 +82,7 @@ def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, 
     def no_process(*a, **k):
         raise AssertionError(f"a finished cell was rerun: {a}")
 
-    monkeypatch.setattr(subprocess, "run", no_process)
+    monkeypatch.setattr(bench.grid.STOP, "run", no_process)
     capsys.readouterr()
     assert cli(["bench", "--suite", str(suite_path), "--out", str(out)]) == 0
     assert "3 cells, 3 finished, 0 to run" in capsys.readouterr().out
@@ -89,11 +94,12 @@ def test_tiny_suite_runs_writes_tables_and_skips_finished_cells(tiny_pointmaze, 
     hiql = next(c for c in bench.cells(suite) if c.method.label == "HIQL")
     assert bench.finished(hiql, out) is None
     assert "--resume" in bench.cell_commands(hiql, out)[0]
-    # A changed training spec (more steps) is not finished and trains afresh.
+    # A larger budget is not finished: the run resumes to the new steps instead of training afresh.
     suite_path.write_text(suite_text(tiny_pointmaze, steps=6))
     gcbc6 = next(c for c in bench.cells(bench.load_suite(suite_path)) if c.method.label == "GCBC")
     assert bench.finished(gcbc6, out) is None
-    assert "--resume" not in bench.cell_commands(gcbc6, out)[0]
+    resume = bench.cell_commands(gcbc6, out)[0]
+    assert "--resume" in resume and resume[resume.index("--steps") + 1] == "6"
 
 
 def test_cells_train_on_the_given_device_resume_there_and_evaluate_on_the_cpu(tmp_path):
@@ -110,6 +116,79 @@ def test_cells_train_on_the_given_device_resume_there_and_evaluate_on_the_cpu(tm
     (run / "train_key.txt").write_text(train_key(cell) + "\n")
     resume = bench.cell_commands(cell, tmp_path)[0]
     assert "--resume" in resume and resume[resume.index("--device") + 1] == "cpu"
+
+
+def _cell_with_checkpoint(tmp_path, key_text: str | None, steps: int = 4):
+    (tmp_path / "s.toml").write_text(suite_text(tmp_path / "data", steps=steps))
+    cell = next(c for c in bench.cells(bench.load_suite(tmp_path / "s.toml")) if c.method.label == "GCBC")
+    run = cell.run_dir(tmp_path / "out")
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "checkpoint.pt").write_bytes(b"weights")
+    (run / "config.json").write_text(json.dumps({"spec": {"steps": 4}}))
+    (run / "train_key.txt").unlink(missing_ok=True)
+    if key_text is not None:
+        (run / "train_key.txt").write_text(key_text + "\n")
+    return cell, run
+
+
+def test_a_changed_budget_resumes_and_another_spec_refuses_never_deleting_a_run(tmp_path, monkeypatch):
+    from coghp_core.bench.suite import train_key
+    from coghp_core.errors import RunError
+
+    out = tmp_path / "out"
+    # A run keyed by the budget (as this project wrote keys before) still resumes once the suite's steps grow.
+    cell4, run = _cell_with_checkpoint(tmp_path, None)
+    cell6, _ = _cell_with_checkpoint(tmp_path, train_key(cell4, steps=4), steps=6)
+    cmd = bench.cell_commands(cell6, out)[0]
+    assert "--resume" in cmd and cmd[cmd.index("--steps") + 1] == "6"
+    assert not bench.grid.resumable(cell6, run.parent / "elsewhere")
+
+    # A checkpoint of another spec (other overrides, or no key at all) is refused and left where it is.
+    monkeypatch.setattr(bench.grid.STOP, "run", lambda *a, **k: pytest.fail("a process started"))
+    for key in ("0123456789abcdef", None):
+        cell, run = _cell_with_checkpoint(tmp_path, key)
+        with pytest.raises(RunError, match="holds a checkpoint of another training spec"):
+            bench.grid._run_cell_locked(cell, out, run, "cpu")
+        assert (run / "checkpoint.pt").read_bytes() == b"weights"
+
+
+def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_process(tiny_pointmaze, tmp_path):
+    """SIGINT to the bench process alone (as `kill -INT PID`, or a terminal's Ctrl-C): the running cell's
+    `coghp train` is told, checkpoints and exits; the queued cells never start; nothing is left running."""
+    from coghp_core.checkpoint import load_checkpoint
+    from coghp_core.rundir import RunLock
+
+    text = suite_text(tiny_pointmaze, steps=1_000_000).replace("seeds = [0]", "seeds = [0, 1, 2]")
+    (tmp_path / "s.toml").write_text(text.split('[[methods]]\nlabel = "HIQL"')[0].replace("ckpt_every = 2",
+                                                                                         "ckpt_every = 50"))
+    out = tmp_path / "out"
+    suite = bench.load_suite(tmp_path / "s.toml")
+    first = bench.cells(suite)[0]
+    run = first.run_dir(out)
+    bench_proc = subprocess.Popen([sys.executable, "-m", "coghp_core.cli", "bench", "--suite", str(tmp_path / "s.toml"),
+                                   "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    train_pid = None
+    try:
+        while not (run / "metrics.csv").exists():  # training has taken its first steps
+            assert bench_proc.poll() is None, bench_proc.stdout.read()
+            time.sleep(0.2)
+        train_pid = int((run / ".lock").read_text())
+        bench_proc.send_signal(signal.SIGINT)
+        output, _ = bench_proc.communicate(timeout=120)  # a hang guard; unfixed, it trains all three cells
+    finally:
+        for pid in (bench_proc.pid, train_pid):
+            with contextlib.suppress(ProcessLookupError, TypeError):
+                os.kill(pid, signal.SIGKILL)
+    assert bench_proc.returncode == 130, output
+    assert f"stopped {ENV} GCBC seed 0" in output
+    with pytest.raises(ProcessLookupError):
+        os.kill(train_pid, 0)  # the cell's `coghp train` ended with the bench
+    with RunLock(run):  # ... and holds no lock
+        pass
+    assert 0 < load_checkpoint(run)["step"] < 1_000_000  # stopped at its next update, with a checkpoint
+    assert not any(c.run_dir(out).exists() for c in bench.cells(suite)[1:])  # the queued cells never started
+    # The same command resumes the stopped cell.
+    assert "--resume" in bench.cell_commands(first, out)[0]
 
 
 def test_a_cell_running_in_another_bench_is_skipped_not_wiped(tmp_path, monkeypatch, capsys):

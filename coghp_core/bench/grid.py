@@ -1,5 +1,12 @@
 """Running a suite's cells: one process per step (`coghp train`, then `coghp eval --json`), at most
---jobs at a time locally or as Ray tasks; finished cells are skipped, interrupted ones resume."""
+--jobs at a time locally or as Ray tasks; finished cells are skipped, interrupted ones resume.
+
+SIGINT or SIGTERM during a local grid (Ctrl-C, or a kill of the bench alone) reaches each running
+child once (they run in their own sessions, so a terminal's Ctrl-C is not delivered twice, which
+would make `coghp train` give up without its checkpoint); the children stop at their next update
+with a checkpoint, no further cell or process starts, and the grid raises `Interrupted`.
+A run directory holding a checkpoint is never deleted: a cell whose training spec changed (other
+than its `steps`, which resume extends) refuses with a one-line error instead."""
 from __future__ import annotations
 
 import contextlib
@@ -8,18 +15,21 @@ import json
 import os
 import shlex
 import subprocess
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from coghp_core.bench.suite import Cell, Suite, cells, finished, slug, train_key
-from coghp_core.checkpoint import write_json
-from coghp_core.errors import ConfigError, RunError
+from coghp_core.checkpoint import atomic_write_text, write_json
+from coghp_core.errors import ConfigError, Interrupted, RunError
 from coghp_core.rundir import RunLock
 
 CELL_LOCK_SUFFIX = ".cell.lock"
+TRAIN_KEY_NAME = "train_key.txt"
 
 
 def coghp_cmd(*args: str) -> list[str]:
@@ -34,10 +44,7 @@ def cell_commands(cell: Cell, out: Path, device: str = "cpu") -> list[list[str]]
     s, run = cell.suite, cell.run_dir(out)
     cmds = []
     if cell.trains:
-        marker = run / "train_key.txt"
-        resumable = ((run / "checkpoint.pt").exists() and marker.exists()
-                     and marker.read_text().strip() == train_key(cell))
-        if resumable:
+        if resumable(cell, run):
             cmds.append(coghp_cmd("train", "--resume", str(run), "--steps", str(s.steps), "--threads", str(s.threads),
                                   "--device", device))
         else:
@@ -65,8 +72,71 @@ def cell_commands(cell: Cell, out: Path, device: str = "cpu") -> list[list[str]]
     return cmds
 
 
+def resumable(cell: Cell, run: Path) -> bool:
+    """Whether `run` holds a checkpoint of this cell's training spec, with any budget (train_key.txt holds
+    the key; one written with the budget in it is matched against the run's recorded steps)."""
+    marker = run / TRAIN_KEY_NAME
+    if not (run / "checkpoint.pt").exists() or not marker.exists():
+        return False
+    key = marker.read_text().strip()
+    if key == train_key(cell):
+        return True
+    try:
+        own_steps = int(json.loads((run / "config.json").read_text())["spec"]["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return key == train_key(cell, steps=own_steps)
+
+
 class CellBusy(RunError):
     """Another bench process is running this cell."""
+
+
+class CellStopped(RunError):
+    """A signal stopped the grid before or while this cell ran (its run resumes next time)."""
+
+
+class GridStop:
+    """SIGINT/SIGTERM while a local grid runs: forwarded once to every running child, and no new one starts."""
+
+    def __init__(self):
+        self.signum = 0
+        self._children: set[subprocess.Popen] = set()
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> "GridStop":
+        self.signum = 0
+        self._old = {}
+        if threading.current_thread() is threading.main_thread():  # signal handlers live in the main thread
+            self._old = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = self.signum or signum
+        with self._lock:
+            for proc in self._children:
+                if proc.poll() is None:
+                    proc.send_signal(signum)
+
+    def run(self, cmd: list[str], **kwargs) -> int:
+        """`subprocess.run(cmd).returncode` in the child's own session, unless a signal came first."""
+        with self._lock:  # no child starts after the handler has signalled the running ones
+            if self.signum:
+                raise CellStopped("stopped by a signal")
+            proc = subprocess.Popen(cmd, start_new_session=True, **kwargs)
+            self._children.add(proc)
+        try:
+            return proc.wait()
+        finally:
+            with self._lock:
+                self._children.discard(proc)
+
+
+STOP = GridStop()  # the local grid's; run_grid activates it
 
 
 def run_cell(cell: Cell, out: Path, device: str = "cpu") -> dict[str, Any]:
@@ -89,10 +159,14 @@ def run_cell(cell: Cell, out: Path, device: str = "cpu") -> dict[str, Any]:
 def _run_cell_locked(cell: Cell, out: Path, run: Path, device: str) -> dict[str, Any]:
     cmds = cell_commands(cell, out, device)
     if cell.trains and "--resume" not in cmds[0]:  # a fresh run: nothing stale may remain
+        if (run / "checkpoint.pt").exists():
+            raise RunError(f"{run} holds a checkpoint of another training spec than this suite's "
+                           f"{cell.method.label} (only `steps` may change): restore the suite, or move the run away")
         _clear_run(run)
         run.mkdir(parents=True)
-        (run / "train_key.txt").write_text(train_key(cell) + "\n")
     run.mkdir(parents=True, exist_ok=True)
+    if cell.trains:
+        atomic_write_text(run / TRAIN_KEY_NAME, train_key(cell) + "\n")  # a key written with the budget: now without
     log_path = run / ("log.txt" if cell.trains else f"log-{slug(cell.method.label)}.txt")
     t0 = time.perf_counter()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -100,10 +174,12 @@ def _run_cell_locked(cell: Cell, out: Path, run: Path, device: str) -> dict[str,
         for cmd in cmds:
             log.write(f"$ {shlex.join(cmd)}\n")
             log.flush()
-            proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
-            if proc.returncode != 0:
+            returncode = STOP.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+            if STOP.signum:
+                raise CellStopped(f"stopped by a signal (`{shlex.join(cmd[3:5])}` exited {returncode})")
+            if returncode != 0:
                 raise RuntimeError(f"{cell.env} {cell.method.label} seed {cell.seed}: `{shlex.join(cmd[1:4])} ...` "
-                                   f"exited {proc.returncode}; see {log_path}")
+                                   f"exited {returncode}; see {log_path}")
     eval_json = run / "eval.json" if cell.trains else cell.result_path(out).with_suffix(".eval.json")
     ev = json.loads(eval_json.read_text())
     result = {"cell_key": cell.key(), "spec": cell.spec(), "overall": ev["overall"],
@@ -133,41 +209,59 @@ def _last_train_time(path: Path) -> float | None:
 
 def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = None, device: str = "cpu",
              echo=lambda msg: print(msg, flush=True)) -> tuple[list[Cell], list[str]]:
-    """Run every unfinished cell. Training cells first, then the re-evaluation cells that need them."""
+    """Run every unfinished cell. Training cells first, then the re-evaluation cells that need them.
+    Raises Interrupted after SIGINT/SIGTERM, once the running cells' processes have stopped."""
     todo = [c for c in cells(suite) if finished(c, out) is None]
     skipped = len(cells(suite)) - len(todo)
     echo(f"{suite.name}: {len(cells(suite))} cells, {skipped} finished, {len(todo)} to run")
     errors: list[str] = []
     done: list[Cell] = []
-    for phase in (True, False):
-        batch = [c for c in todo if c.trains == phase]
-        if not phase:  # a re-evaluation needs its source cell finished
-            ready = [c for c in batch if finished(Cell(c.env, c.run_method, c.seed, suite), out) is not None]
-            for c in [c for c in batch if c not in ready]:
-                errors.append(f"{c.env} {c.method.label} seed {c.seed}: its source {c.method.source!r} did not finish")
-            batch = ready
-        if not batch:
-            continue
-        def report(c: Cell, res) -> None:
-            if isinstance(res, CellBusy):
-                echo(f"skipped {c.env} {c.method.label} seed {c.seed}: {res}")
-            elif isinstance(res, Exception):
-                errors.append(str(res))
-                echo(f"FAILED {c.env} {c.method.label} seed {c.seed}: {res}")
-            else:
-                done.append(c)
-                echo(f"done {c.env} {c.method.label} seed {c.seed}: {100 * res['overall']:.1f} % "
-                     f"({res['wall_time_s']} s)")
-
-        if ray_address:
-            for c, res in zip(batch, _run_ray(batch, out, ray_address, device)):
-                report(c, res)
-        else:
-            _run_local(batch, out, jobs, report, device)
+    with STOP:
+        for phase in (True, False):
+            if STOP.signum:
+                break
+            _run_phase(suite, out, [c for c in todo if c.trains == phase], jobs, ray_address, device, echo, errors,
+                       done)
+    if STOP.signum:
+        echo(f"stopped by signal {STOP.signum}: the running cells checkpointed; the same command resumes them")
+        raise Interrupted(STOP.signum)
     return done, errors
 
 
+def _run_phase(suite: Suite, out: Path, batch: list[Cell], jobs: int, ray_address: str | None, device: str, echo,
+               errors: list[str], done: list[Cell]) -> None:
+    """Run one phase's cells (all training cells, or all re-evaluations), appending to `errors` and `done`."""
+    if batch and not batch[0].trains:  # a re-evaluation needs its source cell finished
+        ready = [c for c in batch if finished(Cell(c.env, c.run_method, c.seed, suite), out) is not None]
+        for c in [c for c in batch if c not in ready]:
+            errors.append(f"{c.env} {c.method.label} seed {c.seed}: its source {c.method.source!r} did not finish")
+        batch = ready
+    if not batch:
+        return
+
+    def report(c: Cell, res) -> None:
+        if isinstance(res, CellStopped):
+            echo(f"stopped {c.env} {c.method.label} seed {c.seed}")
+        elif isinstance(res, CellBusy):
+            echo(f"skipped {c.env} {c.method.label} seed {c.seed}: {res}")
+        elif isinstance(res, Exception):
+            errors.append(str(res))
+            echo(f"FAILED {c.env} {c.method.label} seed {c.seed}: {res}")
+        else:
+            done.append(c)
+            echo(f"done {c.env} {c.method.label} seed {c.seed}: {100 * res['overall']:.1f} % "
+                 f"({res['wall_time_s']} s)")
+
+    if ray_address:
+        for c, res in zip(batch, _run_ray(batch, out, ray_address, device)):
+            report(c, res)
+    else:
+        _run_local(batch, out, jobs, report, device)
+
+
 def _safe_run(cell: Cell, out: Path, device: str = "cpu"):
+    if STOP.signum:  # a queued cell after a signal: not even its folder is made
+        return CellStopped("stopped by a signal before it started")
     try:
         return run_cell(cell, out, device)
     except Exception as exc:  # one failed cell must not stop the grid

@@ -154,5 +154,13 @@ def finished(cell: Cell, out: Path) -> dict[str, Any] | None:
     return res if res.get("cell_key") == cell.key() else None
 
 
-def train_key(cell: Cell) -> str:
-    return hashlib.sha256(json.dumps(cell.train_spec(), sort_keys=True).encode()).hexdigest()[:16]
+def train_key(cell: Cell, steps: int | None = None) -> str:
+    """What identifies a cell's training run, its budget aside: a suite whose `steps` grows resumes its runs
+    (`coghp train --resume --steps`) rather than training them afresh. `steps` gives the key this project
+    wrote before (the budget included), so that runs made then still resume."""
+    spec = cell.train_spec()
+    if steps is None:
+        del spec["steps"]
+    else:
+        spec["steps"] = steps
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
