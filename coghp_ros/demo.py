@@ -4,7 +4,9 @@ Both nodes start as separate processes from their installed executables, on a pr
 with discovery kept on loopback. The simulation steps in lockstep with the policy through the 5
 OGBench evaluation tasks (--episodes each, seeded as `coghp eval` seeds its episodes), prints one
 line per episode and a summary, and leaves a Rerun recording of the run (replay: rerun FILE.rrd).
-Ctrl-C stops both nodes cleanly; the recording keeps what ran.
+Ctrl-C stops both nodes cleanly; the recording keeps what ran. An episode that makes no progress
+(sim_node waits STALL_S seconds for an action at one step: every action refused, or none sent)
+ends the demo with policy_node's own last warning as the reason, instead of waiting forever.
 
 Which env and which policy: `--policy DIR` alone runs the policy in the env it was trained in;
 `--env ENV` alone runs the shipped policy for ENV (policies/<ENV without -v0>, e.g.
@@ -20,12 +22,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from coghp_core.env_names import parse_env_name
@@ -35,6 +39,11 @@ PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
 STOP_TIMEOUT_S = 15.0
 CAMERA_EVERY = 25  # steps between camera frames in the recording (0.3-0.6 s each to render on a 2-core CPU)
+# sim_node warns (at most every 5 s) while a lockstep step waits for its action; the same step still
+# waiting this long is a stall, not a slow machine (a loaded 2-core CPU answers within a second).
+STALL_S = 10.0
+_WAITING = re.compile(r"lockstep: no action for step (\d+)")
+_NODE_WARNING = re.compile(r"^\[(?:WARN|ERROR)\] \[[^]]*\] \[[^]]*\]: (.*)$")
 
 
 def policy_roots() -> list[Path]:
@@ -161,6 +170,46 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+class StallWatch:
+    """Spots an episode that makes no progress from sim_node's log: its warning that a lockstep step is
+    still waiting for an action, for the same step STALL_S apart with no episode line printed between."""
+
+    def __init__(self, sim_log: Path, stall_s: float):
+        self.sim_log, self.stall_s = sim_log, stall_s
+        self._read, self._episode_lines = 0, 0
+        self._first_wait: dict[int, float] = {}
+
+    def stalled_step(self, episode_lines: int, now: float) -> int | None:
+        """The step stuck for STALL_S or more, else None (`episode_lines`: sim_node's stdout lines so far)."""
+        if episode_lines != self._episode_lines:  # an episode ended: steps count from 1 again
+            self._episode_lines, self._first_wait = episode_lines, {}
+        try:
+            with self.sim_log.open(errors="replace") as f:
+                f.seek(self._read)
+                text = f.read()
+        except FileNotFoundError:
+            return None
+        complete = text[:text.rfind("\n") + 1]  # a line still being written is read next time
+        self._read += len(complete.encode())
+        for match in _WAITING.finditer(complete):
+            step = int(match.group(1))
+            first = self._first_wait.setdefault(step, now)
+            if now - first >= self.stall_s:
+                return step
+        return None
+
+
+def node_reason(log: Path) -> str:
+    """policy_node's last warning or error, without the ROS prefix (why it sent no action), or a hint."""
+    lines = log.read_text(errors="replace").splitlines() if log.exists() else []
+    for line in reversed(lines):
+        found = _NODE_WARNING.match(line.strip())
+        if found:
+            return found.group(1)
+    return ("policy_node logged no warning: it never received the observation or the goal (both nodes must "
+            "share one ROS domain and loopback discovery)")
+
+
 def _echo(stream, out: list[str]) -> None:
     for line in stream:
         print(line, end="", flush=True)
@@ -203,12 +252,20 @@ def run(args: argparse.Namespace) -> int:
                 procs.append(sim)
                 echo = threading.Thread(target=_echo, args=(sim.stdout, lines), daemon=True)
                 echo.start()
+                watch = StallWatch(sim_log, STALL_S)
                 while sim.poll() is None:
                     if policy.poll() is not None:
                         _stop(sim)
                         echo.join(timeout=5)
                         raise CoGHPError(f"policy_node exited with status {policy.returncode} before the run "
                                          f"finished:\n{_tail(policy_log)}")
+                    stuck = watch.stalled_step(len(lines), time.monotonic())
+                    if stuck is not None:
+                        episode = len(lines) + 1  # before sim_node's summary line at its stop
+                        _stop(sim)
+                        echo.join(timeout=5)
+                        raise CoGHPError(f"episode {episode} made no progress: step {stuck} got no action "
+                                         f"for {STALL_S:g} s; policy_node says: {node_reason(policy_log)}")
                     try:
                         sim.wait(timeout=0.5)
                     except subprocess.TimeoutExpired:
