@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
 import signal
 import sys
 
 from coghp_core import __version__
-from coghp_core.errors import CoGHPError
+from coghp_core.env_names import env_name_problem, suggest_env_name
+from coghp_core.errors import CoGHPError, ConfigError
 
 # subcommand -> module that defines `add_arguments(parser)` and `run(args) -> int`.
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -17,7 +19,9 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescription
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         d = action.default
-        if "(default" in text or d is None or d is False or d is argparse.SUPPRESS or d == []:
+        # A flag's default (store_true/false) is the state without the flag: "(default: True)" after
+        # --no-tensorboard would read as if it were on.
+        if "(default" in text or d is None or d is False or d is argparse.SUPPRESS or d == [] or action.nargs == 0:
             return text
         return super()._get_help_string(action)
 
@@ -57,6 +61,18 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def check_env_arguments(args: argparse.Namespace, argv: list[str]) -> None:
+    """Every --env of every subcommand, checked once before the command runs (and before it can suggest
+    a command built on a misspelt name): a one-line ConfigError with the corrected command line."""
+    for dest in ("env_name", "env"):
+        name = getattr(args, dest, None)
+        problem = env_name_problem(name) if isinstance(name, str) else None
+        if problem:
+            best = suggest_env_name(name)
+            fixed = [best if a == name else a.replace(f"={name}", f"={best}") for a in argv] if best else None
+            raise ConfigError(problem + (f" Run: {shlex.join(['coghp', *fixed])}" if fixed else ""))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     selected = next((a for a in argv if a in SUBCOMMANDS), None)
@@ -66,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        check_env_arguments(args, argv)
         return int(args._run(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, or a signal after the command saved its state
         print("coghp: interrupted", file=sys.stderr)

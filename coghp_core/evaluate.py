@@ -3,12 +3,15 @@
 The 5 evaluation tasks (`env.reset(options=dict(task_id=i))`), success = `info['success']` at the
 end of the episode, the environment's own step limit, deterministic actions (temperature 0).
 All episodes of a task step together: the policy runs once per step for every live episode.
+Torch's threads follow `coghp_core.threads` (`--threads`, `evaluate(threads=)`: 0 follows the load).
+A policy whose actions are not finite is refused (MuJoCo would take NaN silently and fail every episode).
 """
 from __future__ import annotations
 
 import argparse
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +26,13 @@ from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import CheckpointError, ConfigError
 from coghp_core.policy_format import is_policy_dir
+from coghp_core.shipped import shipped_or_path
+from coghp_core.threads import THREADS_HELP, check_threads, governed, governor_for
+
+# Headless: MuJoCo's default GL (GLFW) warns that there is no X11 display when a manipulation env is
+# made; EGL renders offscreen (sim_node does the same). It must be chosen before mujoco is imported.
+if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 ActFn = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
 NUM_TASKS = 5
@@ -48,6 +58,13 @@ def policy_act_fn(policy, temperature: float = 0.0, seed: int = 0) -> ActFn:
     return lambda obs, goals: policy.act_batch(obs, goals, temperature, gen)
 
 
+def make_quiet_env(env_name: str, **kwargs: Any):
+    """`make_env` without gymnasium's float64-to-float32 bound warnings (OGBench's manipulation spaces)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*precision lowered by casting", category=UserWarning)
+        return make_env(env_name, **kwargs)
+
+
 @dataclass
 class Evaluable:
     """What `coghp eval` and `coghp plot` act with: a trained run or an exported policy."""
@@ -59,7 +76,7 @@ class Evaluable:
 
 def check_policy_fits_env(meta, env_name: str) -> None:
     """An exported policy's sizes and action bounds against the env it is about to drive."""
-    env = make_env(env_name)
+    env = make_quiet_env(env_name)
     try:
         obs_shape, space = env.observation_space.shape, env.action_space
     finally:
@@ -76,7 +93,9 @@ def check_policy_fits_env(meta, env_name: str) -> None:
 def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0,
                    env_name: str | None = None) -> Evaluable:
     """A run directory, its checkpoint.pt, or a policy directory made by `coghp export` (a policy is
-    checked against `env_name`, by default its own)."""
+    checked against `env_name`, by default its own; a bare name not found as a path may name a shipped
+    policy, e.g. pointmaze-medium-navigate)."""
+    path = shipped_or_path(path)
     if subgoal_noise < 0:
         raise ConfigError(f"--subgoal-noise must be at least 0, got {subgoal_noise}")
     if is_policy_dir(path) and subgoal_noise:
@@ -84,7 +103,7 @@ def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, su
     if is_policy_dir(path):
         from coghp_core.runtime import Policy
 
-        policy = Policy.load(path, num_threads=0)  # 0: leave the caller's --threads alone
+        policy = Policy.load(path, num_threads=None)  # None: evaluate() runs the thread policy
         m = policy.meta
         check_policy_fits_env(m, env_name or m.env_name)
         return Evaluable(policy_act_fn(policy, temperature, seed), m.env_name, m.agent, m.training_step)
@@ -119,7 +138,7 @@ def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = Tr
     live = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
     trace: dict[str, list] = {"observations": [], "subgoals": [], "actions": []}
-    steps = 0
+    steps = t = 0
     while live.any():
         idx = np.nonzero(live)[0]
         if batched:
@@ -127,6 +146,10 @@ def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = Tr
         else:
             parts = [act(obs_arr[i:i + 1], goal_arr[i:i + 1]) for i in idx]
             out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        if not np.isfinite(out["actions"]).all():
+            raise CheckpointError(f"the policy's actions are not finite (NaN or inf) at step {t} "
+                                  f"of task {task_id}: its weights or outputs are broken; evaluate a healthy "
+                                  "checkpoint or re-export the policy from one")
         if record and live[0]:
             trace["observations"].append(obs_arr[0].copy())
             trace["subgoals"].append(out["subgoals"][0])
@@ -138,6 +161,7 @@ def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = Tr
                 live[i] = False
                 success[i] = bool(info["success"])
         steps += len(idx)
+        t += 1
     result: dict[str, Any] = {"successes": success, "env_steps": steps, "goal": goal_arr[0]}
     if record:
         trace["observations"].append(obs_arr[0].copy())
@@ -147,24 +171,28 @@ def run_task(envs: list, act: ActFn, task_id: int, seed: int, batched: bool = Tr
 
 def evaluate(agent_or_act, env_name: str, tasks: list[int] | None = None, episodes: int = 50, seed: int = 0,
              temperature: float = 0.0, batched: bool = True, record: bool = False,
-             show_progress: bool = True) -> dict[str, Any]:
-    """OGBench evaluation: per-task and overall success rates (and episode-0 traces with `record`)."""
+             show_progress: bool = True, threads: int = 0) -> dict[str, Any]:
+    """OGBench evaluation: per-task and overall success rates (and episode-0 traces with `record`).
+    `threads`: torch CPU threads, N or 0 to follow the machine's load (`coghp_core.threads`)."""
     tasks = tasks or list(range(1, NUM_TASKS + 1))
     act = agent_or_act if callable(agent_or_act) else agent_act_fn(agent_or_act, temperature, seed)
-    envs = [make_env(env_name) for _ in range(episodes)]
+    act = governed(act, governor_for(threads))
+    envs = [make_quiet_env(env_name) for _ in range(episodes)]
     per_task: dict[int, dict[str, Any]] = {}
     traces = {}
     t0 = time.perf_counter()
     total_steps = 0
-    for task_id in tqdm(tasks, desc=f"eval {env_name}", disable=not show_progress, unit="task"):
-        res = run_task(envs, act, task_id, seed=episode_seed(seed, task_id, 0), batched=batched, record=record)
-        per_task[task_id] = {"success": float(res["successes"].mean()), "episodes": episodes}
-        total_steps += res["env_steps"]
-        if record:
-            traces[task_id] = dict(res["trace"], goal=res["goal"])
+    try:
+        for task_id in tqdm(tasks, desc=f"eval {env_name}", disable=not show_progress, unit="task"):
+            res = run_task(envs, act, task_id, seed=episode_seed(seed, task_id, 0), batched=batched, record=record)
+            per_task[task_id] = {"success": float(res["successes"].mean()), "episodes": episodes}
+            total_steps += res["env_steps"]
+            if record:
+                traces[task_id] = dict(res["trace"], goal=res["goal"])
+    finally:
+        for env in envs:
+            env.close()
     wall = time.perf_counter() - t0
-    for env in envs:
-        env.close()
     overall = float(np.mean([v["success"] for v in per_task.values()]))
     out = {"env_name": env_name, "tasks": per_task, "overall": overall,
            "episodes_per_task": episodes, "seed": seed, "temperature": temperature, "wall_time_s": round(wall, 2),
@@ -198,7 +226,8 @@ def parse_tasks(text: str | None) -> list[int] | None:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_path", metavar="RUN_OR_POLICY",
-                   help="run directory, its checkpoint.pt, or a policy directory made by coghp export")
+                   help="run directory, its checkpoint.pt, a policy directory made by coghp export, or a shipped "
+                        "policy's name (e.g. pointmaze-medium-navigate)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per task (OGBench's paper protocol: 50)")
     p.add_argument("--tasks", help="comma-separated evaluation task ids (default: 1,2,3,4,5)")
     p.add_argument("--seed", type=int, default=0,
@@ -207,7 +236,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--unbatched", action="store_true", help="one policy call per episode per step (for timing)")
     p.add_argument("--json", dest="json_out", help="write the results as JSON here")
     p.add_argument("--env", dest="env_name", help="evaluate on another env than the one trained on")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--threads", type=int, default=0, help=THREADS_HELP)
     p.add_argument("--subgoal-noise", type=float, default=0.0, metavar="SIGMA",
                    help="add N(0, SIGMA^2) to every generated subgoal latent (hierarchical agents, from a run; "
                         "the paper's -noise ablation)")
@@ -225,18 +254,15 @@ def check_json_target(path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.threads < 0:
-        raise ConfigError(f"--threads must be at least 0, got {args.threads}")
     if args.episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
     if args.json_out:
         check_json_target(Path(args.json_out))
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    check_threads(args.threads)  # before minutes of loading and evaluating
     source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise, args.env_name)
     env_name = args.env_name or source.env_name
     result = evaluate(source.act, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
-                      temperature=args.temperature, batched=not args.unbatched)
+                      temperature=args.temperature, batched=not args.unbatched, threads=args.threads)
     result["step"] = source.step
     if args.subgoal_noise:
         result["subgoal_noise"] = args.subgoal_noise

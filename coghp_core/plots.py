@@ -4,25 +4,30 @@ RUN/plots/curves.png: every logged loss and value estimate over gradient steps (
 curve spans two decades or more) and, if RUN/eval.csv exists, success per evaluation task.
 RUN/plots/rollout_task{i}.png (navigation: pointmaze, antmaze, humanoidmaze): the maze, the agent's
 path coloured by time, the goal and, every --every steps, the decoded subgoal chain
-agent -> z_1 -> ... -> z_H -> goal (the chain's line coloured by the same time scale; the
+agent -> z_1 -> ... -> z_H -> goal (skipped while the agent has not moved half a maze cell since the
+last chain drawn, so a stuck agent's chains do not pile up; the chain's line coloured by the same time scale; the
 subgoals in `coghp_core.palette`'s nearest-blue, green, farthest-red), all in the x, y plane (the
 first two state values; an ant's subgoals are full 29-value states, drawn at their x, y).
-A `coghp expert train` run gets RUN/plots/expert-curves.png instead.
+A `coghp expert train` run gets RUN/plots/expert-curves.png instead. Manipulation envs have no
+rollout plot (an exported one, having no curves either, is refused with the reason).
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from coghp_core.errors import RunError
+from coghp_core.errors import ConfigError, RunError
 from coghp_core.policy_format import is_policy_dir
+from coghp_core.shipped import shipped_or_path
 from coghp_core.palette import GOAL_COLOR, rgb01, subgoal_colors
 from coghp_core.env_names import NAVIGATION, parse_env
+from coghp_core.threads import THREADS_HELP
 
 # Known metrics.csv columns: (panel title, y label). Others are drawn under their own name.
 PANELS: dict[str, tuple[str, str]] = {
@@ -106,6 +111,7 @@ def plot_success(ax, ev: dict[str, np.ndarray], offset: float = 1.5) -> None:
 
 def _save(fig, path: Path) -> Path:
     """Write a figure; bbox "tight" keeps legends placed beside or below their axes in the image."""
+    path.parent.mkdir(parents=True, exist_ok=True)  # here, so a plot that draws nothing makes no folder
     fig.savefig(path, dpi=110, bbox_inches="tight")
     _pyplot().close(fig)
     return path
@@ -113,6 +119,24 @@ def _save(fig, path: Path) -> Path:
 
 def plot_curves(run: Path, out: Path) -> Path:
     return _save(curves_figure(run), out / "curves.png")
+
+
+def eval_points(run: Path) -> dict[str, np.ndarray]:
+    """Success over steps: RUN/eval.csv (`--eval-every`) plus RUN/eval.json (`coghp eval --json`, the
+    quickstart's final evaluation) where it measured a step eval.csv has not; {} if neither exists."""
+    ev = _read_csv(run / "eval.csv") if (run / "eval.csv").exists() else {}
+    try:
+        res = json.loads((run / "eval.json").read_text())
+        step, overall = float(res["step"]), float(res["overall"])
+        tasks = {f"task{int(t)}": float(v["success"]) for t, v in res["tasks"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return ev
+    if ev and (step in ev["step"] or set(tasks) - set(ev)):
+        return ev  # measured already, or other tasks than the curve's
+    row = {"step": step, "overall": overall, **tasks}
+    merged = {k: np.append(ev.get(k, np.zeros(0)), row.get(k, np.nan)) for k in (list(ev) or list(row))}
+    order = np.argsort(merged["step"], kind="stable")
+    return {k: v[order] for k, v in merged.items()}
 
 
 def curves_figure(run: Path):
@@ -124,7 +148,7 @@ def curves_figure(run: Path):
     keys = [k for k in PANELS if k in m] + [k for k in m if k not in PANELS and k not in SKIPPED
                                             and not k.endswith(("/adv", "/v_min"))]
     keys = [k for k in keys if np.isfinite(m[k]).any()]
-    ev = _read_csv(run / "eval.csv") if (run / "eval.csv").exists() else {}
+    ev = eval_points(run)
     n = len(keys) + (1 if ev else 0)
     cols = 3
     rows = max(1, (n + cols - 1) // cols)
@@ -243,6 +267,16 @@ def chain_xy(trace: dict[str, np.ndarray], t: int) -> np.ndarray:
     return np.concatenate([trace["observations"][t, XY][None], subs[::-1, XY], trace["goal"][XY][None]])
 
 
+def chain_steps(xy: np.ndarray, every: int, min_move: float) -> list[int]:
+    """The steps whose subgoal chain is drawn: every `every`-th, less those where the agent is within
+    `min_move` of where the last drawn chain started (a standing agent would stack identical chains)."""
+    drawn: list[int] = []
+    for t in range(0, len(xy), max(1, every)):
+        if not drawn or np.linalg.norm(xy[t] - xy[drawn[-1]]) >= min_move:
+            drawn.append(t)
+    return drawn
+
+
 def draw_rollout(ax, env, trace: dict[str, np.ndarray], every: int, cmap: str = "viridis"):
     """The maze, the path coloured by step, and every `every` steps the subgoal chain (line in the
     step's colour, z_i in the palette's colours). Returns the mappable for a colour bar."""
@@ -263,7 +297,7 @@ def draw_rollout(ax, env, trace: dict[str, np.ndarray], every: int, cmap: str = 
     ax.plot(*trace["goal"][XY], marker="*", color=rgb01(GOAL_COLOR), mec="k", ms=18, ls="", label="goal", zorder=4)
     h = trace["subgoals"].shape[1]  # (T, H, obs_dim), far -> near
     colors = [rgb01(c) for c in subgoal_colors(h)]  # near -> far
-    for t in range(0, len(trace["subgoals"]), max(1, every)):
+    for t in chain_steps(xy[:len(trace["subgoals"])], every, env.unwrapped._maze_unit / 2):
         chain = chain_xy(trace, t)
         ax.plot(chain[:, 0], chain[:, 1], color=colormap(norm(t)), lw=1.0, ls="--", zorder=3)
         for i in range(h):
@@ -275,16 +309,23 @@ def draw_rollout(ax, env, trace: dict[str, np.ndarray], every: int, cmap: str = 
     return path
 
 
-def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100) -> list[Path]:
-    from coghp_core.envs import make_env
-    from coghp_core.evaluate import evaluate, load_evaluable
+def plot_rollouts(run: Path, out: Path, tasks: list[int], every: int = 100, threads: int = 0) -> list[Path]:
+    """One rollout per task drawn in its maze; a manipulation env gets none (a note on stderr says so,
+    and a one-line ConfigError for an exported policy, which has nothing else to draw)."""
+    from coghp_core.evaluate import evaluate, load_evaluable, make_quiet_env
 
     source = load_evaluable(run)  # a run or an exported policy directory
     env_name = source.env_name
     if parse_env(env_name)[0] not in NAVIGATION:
+        why = (f"no rollout plots for {env_name}: they are drawn in a maze's x, y plane (pointmaze, antmaze, "
+               f"humanoidmaze); watch this policy with `coghp demo --policy {run}` or score it with "
+               f"`coghp eval {run}`")
+        if is_policy_dir(run):
+            raise ConfigError(why)
+        print(why, file=sys.stderr)
         return []
-    res = evaluate(source.act, env_name, tasks=tasks, episodes=1, record=True, show_progress=False)
-    env = make_env(env_name)
+    res = evaluate(source.act, env_name, tasks=tasks, episodes=1, record=True, show_progress=False, threads=threads)
+    env = make_quiet_env(env_name)
     paths = []
     for task_id, trace in res["traces"].items():
         fig = rollout_figure(env, trace, every, title=(
@@ -308,28 +349,29 @@ def rollout_figure(env, trace: dict[str, np.ndarray], every: int, title: str):
     return fig
 
 
-def plot_run(run: Path, out: Path, tasks: list[int] | None, every: int = 100) -> list[Path]:
+def plot_run(run: Path, out: Path, tasks: list[int] | None, every: int = 100, threads: int = 0) -> list[Path]:
     """Everything `coghp plot` draws for a run into `out`: the curves, then the rollouts of `tasks`
-    (an exported policy directory has no curves: its rollouts only)."""
+    (an exported policy directory, or a shipped policy's name, has no curves: its rollouts only)."""
+    run = shipped_or_path(run)
     policy = is_policy_dir(run)
     if not policy and not (run / "metrics.csv").is_file():
         raise RunError(f"no run at {run} (no metrics.csv): pass a directory made by coghp train, coghp expert "
                        "train or coghp export")
-    out.mkdir(parents=True, exist_ok=True)
     if (run / "expert-checkpoint.pt").exists():
         return [plot_expert_curves(run, out)]
     made = [] if policy else [plot_curves(run, out)]
     if tasks:
-        made += plot_rollouts(run, out, tasks, every)
+        made += plot_rollouts(run, out, tasks, every, threads)
     return made
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_path", metavar="RUN", help="run directory made by coghp train or coghp expert train, "
-                   "or a policy directory made by coghp export (rollouts only)")
+                   "or a policy directory made by coghp export or a shipped policy's name (rollouts only)")
     p.add_argument("--out", help="output folder (default: RUN/plots)")
     p.add_argument("--tasks", default="1,2,3,4,5", help="evaluation tasks to draw rollouts for ('' for none)")
     p.add_argument("--every", type=int, default=100, help="draw the subgoal chain every N steps of the rollout")
+    p.add_argument("--threads", type=int, default=0, help=THREADS_HELP)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -337,6 +379,6 @@ def run(args: argparse.Namespace) -> int:
 
     run_dir = Path(args.run_path)
     out = Path(args.out) if args.out else run_dir / "plots"
-    for p in plot_run(run_dir, out, parse_tasks(args.tasks), args.every):
+    for p in plot_run(run_dir, out, parse_tasks(args.tasks), args.every, args.threads):
         print(f"wrote {p}")
     return 0

@@ -11,6 +11,7 @@ show subgoals.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,8 @@ from coghp_core.errors import CheckpointError, CoGHPError
 from coghp_core.nets.heads import MixtureHead, mixture_select
 from coghp_core.nets.mlp import MLP, Encoder
 from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
+from coghp_core.shipped import resolve_policy
+from coghp_core.threads import governor_for
 
 
 @dataclass(frozen=True)
@@ -277,10 +280,10 @@ def _check_output_shapes(meta: PolicyMeta, actor: Actor) -> None:
 
 
 class Policy:
-    def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int = 1,
+    def __init__(self, meta: PolicyMeta, actor: Actor, state: dict[str, torch.Tensor], num_threads: int | None = 1,
                  fast: bool = True, exact: bool = True):
-        if num_threads > 0:
-            torch.set_num_threads(num_threads)
+        # coghp_core.threads' policy (0: a governor timed on `act`); None: the caller runs its own.
+        self._governor = None if num_threads is None else governor_for(num_threads)
         self.meta, self._actor = meta, actor
         stray = sorted({k.split(".")[0] for k in state} - set(actor.modules))
         if stray:
@@ -311,8 +314,13 @@ class Policy:
         self._gen = torch.Generator()
 
     @classmethod
-    def load(cls, path: str | Path, num_threads: int = 1, fast: bool = True, exact: bool = True) -> "Policy":
-        """Load an exported policy directory; every failure is a one-line CheckpointError.
+    def load(cls, path: str | Path, num_threads: int | None = 1, fast: bool = True, exact: bool = True) -> "Policy":
+        """Load an exported policy directory, or a shipped policy by name (`coghp_core.shipped_policies()`,
+        e.g. "pointmaze-medium-navigate"); every failure is a one-line CheckpointError.
+
+        `num_threads` follows `coghp_core.threads`: N > 0 fixes torch at N threads (1, the default,
+        keeps a controller's latency predictable), 0 follows the machine's load, None leaves torch's
+        setting alone (for a caller that runs its own thread policy).
 
         CoGHP policies act through a flattened batch-1 forward that gives the same numbers as the
         eager modules (and as `CoGHPAgent.act`); `fast=False` uses the eager modules instead.
@@ -322,6 +330,7 @@ class Policy:
         differently (actions moved by up to 4e-6 there). It toggles torch's global oneDNN flag
         for the duration of the call, so do not run other torch work on other threads meanwhile.
         """
+        path = resolve_policy(path)
         meta, state = read_policy(path)
         try:
             actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if agent_entry(meta.agent).lean_export
@@ -357,6 +366,7 @@ class Policy:
         `decode_subgoals=False` skips the subgoal decoder (the output's `subgoals` is then None);
         the action and latents are the same either way.
         """
+        start = time.perf_counter()
         self._obs_np[0] = observation
         self._goal_np[0] = goal
         if temperature > 0 and rng is not None:
@@ -375,6 +385,8 @@ class Policy:
             action, latents, subgoals = self._actor(self._obs, self._goal, temperature, self._gen)
         act = np.clip(action[0].numpy(), self._low, self._high).astype(np.float32)
         sub = subgoals[0].numpy().copy() if decode_subgoals else None
+        if self._governor is not None:
+            self._governor.observe(time.perf_counter() - start)
         return PolicyOutput(action=act, subgoals=sub, latents=latents[0].numpy().copy())
 
     @torch.inference_mode()

@@ -1,4 +1,9 @@
-"""Torch CPU thread count that follows the machine's load (`coghp train --threads 0`, the default).
+"""The one torch thread policy of every command that runs the model (`coghp train`, `eval`, `plot`,
+`quickstart`, the Python `evaluate()` and `Policy`): `--threads N` fixes torch at N threads;
+`--threads 0`, the default everywhere but `Policy` (whose default 1 keeps a controller's latency
+predictable), lets a `ThreadGovernor` follow the machine's load by timing the work it repeats (an
+update in training, a batched policy call in evaluation and plots, `Policy.act`). `governor_for`
+applies the policy; `THREADS_HELP` is the option's one help text.
 
 Torch's intra-op threads meet at a barrier after every operator. On a free machine two threads
 beat one; when another process holds a core, the thread that waits for it stalls every operator of
@@ -18,8 +23,18 @@ from __future__ import annotations
 
 import os
 import statistics
+import time
+from collections.abc import Callable
+from typing import TypeVar
 
 import torch
+
+from coghp_core.errors import ConfigError
+
+THREADS_HELP = ("torch CPU threads: N fixes the count; 0 (the default) measures and follows the machine's load, "
+                "switching between all cores and one as other work comes and goes (not bit-for-bit repeatable: "
+                "give N for that)")
+F = TypeVar("F", bound=Callable)
 
 
 def available_cpus() -> int:
@@ -98,3 +113,33 @@ class ThreadGovernor:
         self._results = None
         self._since_probe = 0
         self._use(best)
+
+
+def check_threads(threads: int) -> int:
+    """`threads` if it is a valid thread setting (0 or a positive count), else a one-line ConfigError."""
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ConfigError(f"--threads must be 0 (follow the machine's load) or a positive count, got {threads!r}")
+    return threads
+
+
+def governor_for(threads: int) -> ThreadGovernor | None:
+    """Apply the thread policy: N > 0 sets torch to N threads (no governor); 0 returns a governor over
+    this process's CPUs, to be fed the time of each repeated call (see `governed`)."""
+    if check_threads(threads):
+        torch.set_num_threads(threads)
+        return None
+    return ThreadGovernor(available_cpus())
+
+
+def governed(fn: F, governor: ThreadGovernor | None) -> F:
+    """`fn`, each call timed into `governor` (`fn` itself when there is none)."""
+    if governor is None:
+        return fn
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        out = fn(*args, **kwargs)
+        governor.observe(time.perf_counter() - start)
+        return out
+
+    return timed  # type: ignore[return-value]

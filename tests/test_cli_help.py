@@ -89,3 +89,17 @@ def test_license_and_citation_match_the_package_and_the_paper():
         tex = paper.read_text()
         assert all(f"\\icmlauthor{{{n}}}" in tex for n in names)
         assert cited["title"].replace("for Long", "for\\\\Long") in tex
+
+
+@pytest.mark.parametrize("command", ["eval", "plot", "quickstart"])
+def test_commands_that_run_the_model_share_one_thread_policy(command):
+    from coghp_core.threads import THREADS_HELP
+
+    threads = next(a for a in _leaf_parsers()[command]._actions if a.dest == "threads")
+    assert threads.default == 0 and threads.help == THREADS_HELP
+
+
+def test_flags_do_not_print_the_state_they_turn_off():
+    text = _leaf_parsers()["train"].format_help()
+    block = text.split("\n  --no-tensorboard ", 1)[1].split("\n  -", 1)[0]
+    assert "write no TensorBoard event files" in block and "(default" not in block

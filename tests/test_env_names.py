@@ -59,3 +59,62 @@ def test_no_other_module_splits_env_names():
     offenders = [str(p.relative_to(REPO)) for d in ("coghp_core", "coghp_ros", "sim_bridge")
                  for p in (REPO / d).rglob("*.py") if p.name != "env_names.py" and pattern.search(p.read_text())]
     assert offenders == []
+
+
+def test_the_table_of_ogbench_envs_is_ogbenchs_registry():
+    import gymnasium
+    import ogbench  # noqa: F401 - registers its environments
+
+    from coghp_core.env_names import ogbench_env_ids
+
+    registered = {k for k in gymnasium.registry if "singletask" not in k and k.split("-")[0] in
+                  {"pointmaze", "antmaze", "humanoidmaze", "antsoccer", "cube", "scene", "puzzle", "powderworld",
+                   "visual"}}
+    assert set(ogbench_env_ids()) == registered
+
+
+@pytest.mark.parametrize("name", ["pointmaze-medium-navigate-v0", "pointmaze-medium-v0", "scene-noisy-v0",
+                                  "cube-double-play-singletask-task2-v0", "cube-double-singletask-v0",
+                                  "antmaze-large-navigate-oraclerep-v0", "visual-antmaze-medium-stitch-v0",
+                                  "antmaze-teleport-explore-v0", "puzzle-4x6-play-v0"])
+def test_ogbench_names_pass(name):
+    from coghp_core.env_names import check_env_name
+
+    assert check_env_name(name) == name
+
+
+@pytest.mark.parametrize("name, problem", [
+    ("pointmaze-medium-navigate", "'pointmaze-medium-navigate' lacks its version: OGBench names end in -v0; "
+                                  "did you mean pointmaze-medium-navigate-v0?"),
+    ("cube-double-play-singletask-task2", "lacks its version: OGBench names end in -v0; did you mean "
+                                          "cube-double-play-singletask-task2-v0?"),  # beyond difflib's list
+    ("antmaze-medum-navigate-v0", "did you mean antmaze-medium-navigate-v0?"),
+    ("cube-single-nosy-v0", "did you mean cube-single-noisy-v0?"),
+    ("pointmaze-medium-navigate-v1", "did you mean pointmaze-medium-navigate-v0?"),
+    ("antmaze-giant-explore-v0", "is not an OGBench environment or dataset name"),  # OGBench has none
+    ("cube-single-play-singletask-task9-v0", "is not an OGBench environment"),
+    ("nonsense", "dataset names look like pointmaze-medium-navigate-v0"),
+])
+def test_other_names_get_a_did_you_mean(name, problem):
+    from coghp_core.env_names import check_env_name
+    from coghp_core.errors import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        check_env_name(name)
+    assert problem in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("argv, fixed", [
+    (["demo", "--env", "antmaze-medum-navigate-v0"], "coghp demo --env antmaze-medium-navigate-v0"),
+    (["train", "--env=pointmaze-medium-navigate", "--steps", "3"],
+     "coghp train --env=pointmaze-medium-navigate-v0 --steps 3"),
+    (["datagen", "--env", "cube-single-nosy-v0", "--out", "d"], "coghp datagen --env cube-single-noisy-v0 --out d"),
+    (["eval", "pointmaze-medium-navigate", "--env", "pointmaze-medum-v0"],
+     "coghp eval pointmaze-medium-navigate --env pointmaze-medium-v0"),
+])
+def test_the_cli_checks_every_env_before_the_command_runs_and_prints_the_fixed_command(argv, fixed, capsys):
+    from coghp_core.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"Run: {fixed}") and len(err.splitlines()) == 1

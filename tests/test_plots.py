@@ -109,7 +109,7 @@ def test_rollout_colours_path_and_chains_by_time_with_a_colour_bar():
     maze = SimpleNamespace(unwrapped=SimpleNamespace(_maze_unit=4.0, maze_map=[[1, 1, 1], [1, 0, 1], [1, 1, 1]],
                                                      _offset_x=4.0, _offset_y=4.0))
     t = 30
-    obs = np.stack([np.linspace(0, 1, t + 1), np.linspace(0, 2, t + 1)], 1)
+    obs = np.stack([np.linspace(0, 6, t + 1), np.linspace(0, 12, t + 1)], 1)  # 4.5 m per 10 steps
     subgoals = np.zeros((t, 3, 2))
     subgoals[:, 0], subgoals[:, 1], subgoals[:, 2] = [3.0, 3.0], [2.0, 2.0], [1.0, 1.0]  # far -> near
     trace = {"observations": obs, "subgoals": subgoals, "actions": np.zeros((t, 2)), "goal": np.array([4.0, 4.0])}
@@ -129,6 +129,46 @@ def test_rollout_colours_path_and_chains_by_time_with_a_colour_bar():
     plt.close(fig)
 
 
+def test_chains_are_thinned_where_the_agent_stands_still():
+    xy = np.zeros((60, 2))
+    xy[20:40, 0] = np.linspace(0, 10, 20)  # stands, walks 10 m, stands
+    xy[40:] = [10.0, 0.0]
+    assert plots.chain_steps(xy, every=5, min_move=2.0) == [0, 25, 30, 35, 40]
+    assert plots.chain_steps(np.zeros((30, 2)), every=10, min_move=2.0) == [0]
+    assert plots.chain_steps(xy, every=5, min_move=0.0) == list(range(0, 60, 5))
+
+
+def test_a_standing_agent_gets_one_chain_in_its_rollout():
+    maze = SimpleNamespace(unwrapped=SimpleNamespace(_maze_unit=4.0, maze_map=[[1, 1, 1], [1, 0, 1], [1, 1, 1]],
+                                                     _offset_x=4.0, _offset_y=4.0))
+    trace = {"observations": np.full((101, 2), 1.0), "subgoals": np.ones((100, 1, 2)), "actions": np.zeros((100, 2)),
+             "goal": np.array([4.0, 4.0])}
+    fig = plots.rollout_figure(maze, trace, every=10, title="x")
+    assert len([ln for ln in fig.axes[0].get_lines() if ln.get_linestyle() == "--"]) == 1
+    plt.close(fig)
+
+
+def test_curves_show_the_eval_json_a_run_was_scored_with(fake_run):
+    (fake_run / "eval.json").write_text(json.dumps({"step": 1500, "overall": 0.4, "tasks": {
+        str(t): {"success": v} for t, v in zip(range(1, 6), (1.0, 0.0, 0.0, 1.0, 0.0))}}))
+    ev = plots.eval_points(fake_run)
+    assert ev["step"].tolist() == [1000, 1500, 2000] and ev["overall"].tolist() == [0.6, 0.4, 0.6]
+    assert ev["task4"].tolist() == [0.0, 1.0, 0.0]
+    (fake_run / "eval.csv").unlink()  # the quickstart's run: no --eval-every, one evaluation
+    assert plots.eval_points(fake_run)["step"].tolist() == [1500]
+    assert "evaluation success per task" in _panels(plots.curves_figure(fake_run))
+
+
+def test_plot_of_an_arm_policy_says_why_it_draws_nothing(tmp_path, capsys):
+    from coghp_core.cli import main
+
+    out = tmp_path / "plots-cube"
+    assert main(["plot", "cube-single-noisy", "--out", str(out), "--threads", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("coghp plot: error: no rollout plots for cube-single-noisy-v0: they are drawn in a maze")
+    assert "coghp demo --policy" in err and not out.exists()
+
+
 def test_quickstart_draws_subgoal_rollouts_into_plots_and_prints_next_commands(tiny_pointmaze, tmp_path, capsys):
     from coghp_core.cli import main
 
@@ -143,7 +183,14 @@ def test_quickstart_draws_subgoal_rollouts_into_plots_and_prints_next_commands(t
     assert made == ["curves.png", *[f"rollout_task{i}.png" for i in range(1, 6)]]
     spec = json.loads((out / "run" / "config.json").read_text())["spec"]
     assert spec["seed"] == 5 and spec["threads"] == 1
+    # Its evaluation is on record, for the card and the curves.
+    scored = json.loads((out / "run" / "eval.json").read_text())
+    assert scored["step"] == 4 and scored["episodes_per_task"] == 1 and sorted(scored["tasks"]) == list("12345")
+    card = (out / "policy" / "README.md").read_text()
+    assert "Measured success at step 4 (eval.json, 1 episode(s) per task)" in card and "Not evaluated" not in card
+    assert plots.eval_points(out / "run")["step"].tolist() == [4]
     text = capsys.readouterr().out
-    assert f"coghp datagen --env {ENV}" in text and "coghp train --env" in text and "coghp eval runs/medium" in text
+    assert f"coghp datagen --env {ENV}" in text and "coghp eval runs/medium --episodes 50 --threads 1" in text
+    assert f"coghp train --env {ENV} --dataset-dir data --steps 25000 --eval-every 5000 --threads 1" in text
     assert "tensorboard --logdir runs" in text
     assert f"coghp demo --policy {out / 'policy'}" in text

@@ -88,3 +88,75 @@ def test_training_loop_feeds_the_governor_and_logs_its_choice(tiny_pointmaze, tm
     threads = [int(r["threads"]) for r in csv.DictReader((run / "metrics.csv").open())]
     # The probe measures all cores (window + warm-up = 22 updates), then one thread.
     assert threads[:21] == [2] * 21 and threads[21] == 1
+
+
+def test_one_thread_policy_a_fixed_count_or_a_governor(monkeypatch):
+    import pytest
+
+    from coghp_core import threads
+    from coghp_core.errors import ConfigError
+
+    old = torch.get_num_threads()
+    try:
+        assert threads.governor_for(1) is None and torch.get_num_threads() == 1
+        monkeypatch.setattr(threads, "available_cpus", lambda: 4)
+        governor = threads.governor_for(0)
+        assert governor.candidates == [4, 2, 1] and torch.get_num_threads() == 4  # probing starts at all cores
+    finally:
+        torch.set_num_threads(old)
+    for bad in (-1, True, 1.5):
+        with pytest.raises(ConfigError, match=r"--threads must be 0 \(follow the machine's load\) or a positive"):
+            threads.check_threads(bad)
+
+
+def _threads_per_call(monkeypatch, threads: int) -> list[int]:
+    """torch's thread count at each policy call of a one-episode evaluation (1000 steps)."""
+    import numpy as np
+
+    from coghp_core import threads as threads_module
+    from coghp_core.evaluate import evaluate
+
+    monkeypatch.setattr(threads_module, "available_cpus", lambda: 2)
+    seen: list[int] = []
+
+    def act(obs, goals):
+        seen.append(torch.get_num_threads())
+        return {"actions": np.zeros((len(obs), 2), np.float32), "subgoals": np.zeros((len(obs), 1, 2), np.float32)}
+
+    old = torch.get_num_threads()
+    try:
+        evaluate(act, "pointmaze-medium-navigate-v0", tasks=[1], episodes=1, threads=threads, show_progress=False)
+    finally:
+        torch.set_num_threads(old)
+    return seen
+
+
+def test_evaluate_times_every_policy_call_into_the_governor(monkeypatch):
+    seen = _threads_per_call(monkeypatch, threads=0)
+    assert len(seen) == 1000
+    assert seen[:22] == [2] * 22 and seen[22] == 1  # the probe: all cores (warm-up + window), then one
+
+
+def test_evaluate_with_a_fixed_count_keeps_it(monkeypatch):
+    assert set(_threads_per_call(monkeypatch, threads=1)) == {1}
+
+
+def test_policy_with_threads_0_follows_the_load_on_act(tiny_policy_dir, monkeypatch):
+    import numpy as np
+
+    from coghp_core import threads as threads_module
+    from coghp_core.runtime import Policy
+
+    monkeypatch.setattr(threads_module, "available_cpus", lambda: 2)
+    old = torch.get_num_threads()
+    try:
+        policy = Policy.load(tiny_policy_dir, num_threads=0)
+        seen = []
+        for _ in range(23):
+            seen.append(torch.get_num_threads())
+            policy.act(np.zeros(2, np.float32), np.ones(2, np.float32))
+        assert seen[:22] == [2] * 22 and seen[22] == 1
+        Policy.load(tiny_policy_dir, num_threads=None)  # None: the caller's setting stays
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(old)
