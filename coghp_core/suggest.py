@@ -23,7 +23,8 @@ def pipeline_commands(env_name: str, dataset_dir: str | Path, run_dir: str | Pat
     run, policy = q(str(run_dir)), q(str(policy_dir))
     return [f"{datagen_command(env_name, dataset_dir)}     # OGBench's procedure and full size",
             f"coghp train --env {q(env_name)} --dataset-dir {q(str(dataset_dir))} --steps {steps} "
-            f"--eval-every {max(1, steps // 5)} --threads {threads} --out {run}",
+            + (f"--eval-every {steps // 5} " if steps >= 5 else "")  # five points on the success curve
+            + f"--threads {threads} --out {run}",
             f"tensorboard --logdir {q(str(Path(run_dir).parent))}     # the curves, live while the run trains",
             f"coghp eval {run} --episodes {episodes} --threads {threads} --json {q(str(Path(run_dir) / 'eval.json'))}",
             f"coghp plot {run} --threads {threads}",
