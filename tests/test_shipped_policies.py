@@ -60,4 +60,4 @@ def test_every_shipped_policy_has_one_subgoal():
     """The README says so (the paper's tables choose H = 1 for these mazes and the cube)."""
     for name in SHIPPED:
         assert json.loads((REPO / "policies" / name / "policy.json").read_text())["num_subgoals"] == 1, name
-    assert "every shipped policy has one subgoal (H = 1)" in (REPO / "README.md").read_text()
+    assert "every shipped policy has one subgoal (H = 1)" in " ".join((REPO / "README.md").read_text().split())
