@@ -21,6 +21,17 @@
   <!-- /tf from sim_node; not on PyPI: without it sim_node publishes odometry only and says so -->
   <exec_depend>tf2_msgs</exec_depend>
 
+  <!-- Python dependencies by rosdep key (pinned versions: requirements.txt, which pip installs into a venv;
+       docs/install-apt-ros.md). The -pip keys are rosdep's own pip installs. No rosdep key exists for
+       ogbench, rerun-sdk and safetensors: pip only. -->
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-mujoco-pip</exec_depend>
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tensorboard-pip</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

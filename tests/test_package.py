@@ -26,22 +26,56 @@ def _ros_imports() -> set[str]:
     return found
 
 
+# Runtime requirements that rosdep has no key for (rosdistro's rosdep/python.yaml): pip only, and said so in
+# package.xml and docs/install-apt-ros.md.
+NO_ROSDEP_KEY = {"ogbench", "rerun-sdk", "safetensors"}
+
+
+def _pins(name: str) -> dict[str, str]:
+    """{distribution: pinned line} of a requirements file (comments and blank lines skipped)."""
+    lines = [ln.strip() for ln in (REPO / name).read_text().splitlines()]
+    return {re.split(r"[\[=<>]", ln)[0]: ln for ln in lines if ln and not ln.startswith("#")}
+
+
 def test_manifest_parses_with_catkin_pkg_and_declares_exactly_what_the_nodes_import():
     pkg = parse_package(REPO)  # what colcon does: an invalid manifest (e.g. an @localhost email) raises here
     assert (pkg.name, pkg.package_format) == ("coghp_ros", 3)
     assert pkg.get_build_type() == "ament_python"
-    deps = {d.name for d in pkg.exec_depends}
+    deps = {d.name for d in pkg.exec_depends if not d.name.startswith("python3-")}
     imported = _ros_imports() | {"rclpy"}
     assert imported <= deps, f"used but not declared: {sorted(imported - deps)}"
     assert deps - imported == set(), f"declared but unused: {sorted(deps - imported)}"
 
 
+def test_manifest_declares_every_python_requirement_by_its_rosdep_key():
+    """rosdep's convention: python3-NAME for the distribution's package, python3-NAME-pip for a pip install."""
+    declared = {d.name for d in parse_package(REPO).exec_depends if d.name.startswith("python3-")}
+    keyed = set(_pins("requirements.txt")) - NO_ROSDEP_KEY
+    assert {k.removeprefix("python3-").removesuffix("-pip") for k in declared} == keyed
+    doc = (REPO / "docs" / "install-apt-ros.md").read_text()
+    assert all(f"`{name}`" in doc for name in NO_ROSDEP_KEY), "the apt-ROS page names what rosdep cannot install"
+
+
 def test_requirements_pin_torch_exactly():
-    reqs = (REPO / "requirements.txt").read_text().splitlines()
-    torch_lines = [r for r in reqs if r.split("=")[0].split("[")[0].strip() == "torch"]
-    assert torch_lines == ["torch==2.13.0"]
-    pinned = [r for r in reqs if r and not r.startswith("#")]
-    assert all("==" in r for r in pinned), "every runtime dependency is pinned"
+    reqs = _pins("requirements.txt")
+    assert reqs["torch"] == "torch==2.13.0"
+    assert all("==" in r for r in reqs.values()), "every runtime dependency is pinned"
+
+
+def test_package_metadata_needs_no_ros_wheel_and_run_sh_still_installs_them(tmp_path):
+    """Beside apt's ROS 2, `pip install .` must not pull a second rclpy; the PyPI-only set-up still gets it."""
+    proc = subprocess.run([sys.executable, "setup.py", "-q", "egg_info", "--egg-base", str(tmp_path)], cwd=REPO,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    requires = (tmp_path / "coghp_ros.egg-info" / "requires.txt").read_text().split()
+    assert sorted(requires) == sorted(_pins("requirements.txt").values())  # install_requires is requirements.txt
+    assert not [r for r in requires if r.startswith("ros-")], requires
+    ros = _pins("requirements-ros.txt")
+    assert ros == {"ros-jazzy-rclpy": "ros-jazzy-rclpy[fastrtps]==7.1.6",
+                   "ros-jazzy-common-interfaces": "ros-jazzy-common-interfaces==5.3.6"}
+    installs = [ln for ln in (REPO / "scripts" / "run.sh").read_text().splitlines()
+                if "pip install" in ln and not ln.lstrip().startswith("#")]
+    assert any("-r requirements-ros.txt" in ln and "-r requirements-test.txt" in ln for ln in installs), installs
 
 
 def _parameters(node: str) -> set[str]:
