@@ -3,6 +3,7 @@ check every stored CRC (torch itself skips them, so a flipped byte would change 
 and refuse NaN or inf weights."""
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -40,12 +41,23 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, lambda f: f.write(text.encode()))
 
 
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """Serialised in memory first, so a full disk is an OSError (ENOSPC) from the write, not a torch error."""
+    """Serialised in memory first, so a full disk is an OSError (ENOSPC) from the write, not a torch error.
+    Temporary files of earlier writes that a kill -9 left behind go first (a run has one writer: its lock)."""
+    for stale in path.parent.glob(f".{path.name}.*.tmp"):
+        stale.unlink(missing_ok=True)
     buf = io.BytesIO()
     torch.save(dict(payload, format_version=FORMAT_VERSION), buf)
     atomic_write_bytes(path, lambda f: f.write(buf.getbuffer()))
@@ -98,10 +110,29 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if payload["format_version"] != FORMAT_VERSION:
         raise CheckpointError(f"{p} has checkpoint format {payload['format_version']}, "
                               f"this coghp reads {FORMAT_VERSION}")
+    check_fields(payload, p)
     bad = non_finite_tensor(payload["state"])
     if bad:
         raise CheckpointError(f"{p} holds NaN or inf values ({bad}): the run diverged; retrain it (e.g. a lower lr)")
     return payload
+
+
+def check_fields(payload: dict[str, Any], p: Path) -> None:
+    """The payload's fields have their types (a hand-edited file gets one line, not a traceback later)."""
+    def natural(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+    state = payload["state"]
+    problems = [name for name, ok in (
+        ("agent", isinstance(payload["agent"], str)), ("env_name", isinstance(payload["env_name"], str)),
+        ("config", isinstance(payload["config"], dict)), ("state", isinstance(state, dict)),
+        ("step", natural(payload["step"])), ("obs_dim", natural(payload["obs_dim"]) and payload["obs_dim"] > 0),
+        ("action_dim", natural(payload["action_dim"]) and payload["action_dim"] > 0),
+        ("state.step", not isinstance(state, dict) or "step" not in state or state["step"] == payload["step"]),
+    ) if not ok]
+    if problems:
+        raise CheckpointError(f"{p} has a malformed {problems[0]} ({payload.get(problems[0], '...')!r:.40}): "
+                              "it was edited or damaged; resume from another checkpoint or retrain")
 
 
 def build_agent(payload: dict[str, Any], device: str = "cpu", with_optimizers: bool = True):

@@ -4,8 +4,10 @@ POLICY_DIR/weights.safetensors holds the acting networks only (for CoGHP: goal r
 policy, subgoal decoder; for the baselines: every network but the targets); POLICY_DIR/policy.json
 holds what a controller needs to use them (see `coghp_core.policy_format`, which owns the format)
 and POLICY_DIR/README.md is a short policy card: env, agent, preset, update scheme, steps, measured
-success if the run was evaluated at that step, and the commands that made it. The directory is built
-aside and renamed into place, so a failed export leaves the previous policy intact.
+success if the run was evaluated at that step, and the commands that made it. POLICY_DIR/
+warm_start.safetensors holds the rest of the agent's networks (value, targets, critics) in bf16, so
+that `coghp train --warm-start POLICY_DIR` continues training from the policy (`warm_start_agent`).
+The directory is built aside and renamed into place, so a failed export leaves the previous policy intact.
 `coghp_core.runtime.Policy` loads it; `coghp eval POLICY_DIR` and `coghp plot POLICY_DIR` use it.
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from coghp_core.agents import agent_entry
 from coghp_core.checkpoint import build_agent, load_checkpoint
@@ -64,10 +67,51 @@ def acting_state(agent, agent_name: str = "coghp") -> dict[str, Any]:
             for prefix, module in acting_modules(agent, agent_name).items() for k, v in module.state_dict().items()}
 
 
+def warm_start_state(agent, agent_name: str) -> dict[str, torch.Tensor]:
+    """Every tensor of the agent's networks that `acting_state` does not hold, named `module.tensor` as
+    `agent.modules()` names them: with the acting weights, the whole agent but its optimiser state."""
+    acting = {t.data_ptr() for m in acting_modules(agent, agent_name).values() for t in m.state_dict().values()}
+    return {f"{name}.{k}": v.detach().contiguous().clone() for name, module in agent.modules().items()
+            for k, v in module.state_dict().items() if v.data_ptr() not in acting}
+
+
+def warm_start_agent(policy_dir: str | Path, overrides: dict[str, Any], device: str = "cpu", seed: int = 0):
+    """The agent exported to `policy_dir`, whole again (acting weights exact, the rest from the bf16 snapshot),
+    at the policy's training step, with its config plus `overrides` and a fresh optimiser."""
+    from coghp_core.agents import get_agent
+    from coghp_core.policy_format import read_warm_start
+
+    meta, acting_weights, warm = read_warm_start(policy_dir)
+    agent_cls, cfg_cls = get_agent(meta.agent)
+    agent = agent_cls(meta.obs_dim, meta.action_dim, cfg_cls.from_dict({**meta.config, **overrides}), device=device,
+                      seed=seed)
+    loaded = 0
+    try:
+        for prefix, module in acting_modules(agent, meta.agent).items():
+            part = {k[len(prefix) + 1:]: v for k, v in acting_weights.items() if k.startswith(prefix + ".")}
+            module.load_state_dict(part)
+            loaded += len(part)
+        acting = {t.data_ptr() for m in acting_modules(agent, meta.agent).values() for t in m.state_dict().values()}
+        for name, module in agent.modules().items():
+            own = module.state_dict()
+            part = {k[len(name) + 1:]: v for k, v in warm.items() if k.startswith(name + ".")}
+            needed = {k for k, v in own.items() if v.data_ptr() not in acting}
+            if set(part) != needed:
+                raise RuntimeError(f"{name} needs {len(needed)} tensors, the snapshot has {len(part)}")
+            module.load_state_dict({**own, **part})
+            loaded += len(part)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0][:200]
+        raise CheckpointError(f"{policy_dir}'s weights do not fit its config with these --set values ({first}); "
+                              "warm-start with the policy's own architecture") from None
+    if loaded != len(acting_weights) + len(warm):
+        raise CheckpointError(f"{policy_dir} holds tensors this {meta.agent} agent has no place for: re-export it")
+    agent.step = meta.training_step
+    return agent, meta
+
+
 def subgoal_shape(agent, obs_dim: int) -> tuple[int, int]:
     """(number of subgoals, latent width) that the agent's `act` returns (CoGHP: H, HIQL: 1, flat: 0)."""
-    import torch
-
     zeros = torch.zeros(1, obs_dim)
     latents = agent.act(zeros, zeros)["latents"]
     return int(latents.shape[1]), int(latents.shape[2])
@@ -78,7 +122,7 @@ def run_record(run_path: str | Path) -> dict[str, Any]:
     run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
     try:
         return json.loads((run_dir / "config.json").read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         return {}
 
 
@@ -90,7 +134,7 @@ def measured_success(run_dir: Path, step: int) -> dict[str, Any] | None:
         if int(res.get("step", -1)) == step:
             return {"tasks": {int(t): v["success"] for t, v in res["tasks"].items()}, "overall": res["overall"],
                     "episodes": res["episodes_per_task"], "source": "eval.json"}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
         pass
     try:
         with (run_dir / "eval.csv").open() as f:
@@ -104,16 +148,27 @@ def measured_success(run_dir: Path, step: int) -> dict[str, Any] | None:
     return None
 
 
-def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path) -> str:
-    """README.md of a policy directory: what it is, how it was made and how well it did."""
-    prov = meta.provenance
+def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path, record: dict[str, Any]) -> str:
+    """README.md of a policy directory: what it is, how it was made and how well it did, every fact read
+    from the checkpoint and the run's own config.json (`record`), so the card cannot drift from the run."""
+    prov, spec = meta.provenance, record.get("spec", {})
+    choice = record.get("precision_choice")
+    precision = meta.config.get("precision", "fp32 (this agent trains in fp32 only)")
+    dataset = (f"{spec['env_name']}.npz in {spec.get('dataset_dir', '?')}, {record.get('dataset_size', '?')} "
+               f"transitions" + (f", SHA-256 {record['dataset_sha256'][:16]}" if record.get("dataset_sha256") else "")
+               if spec else "unknown (a bare checkpoint: no run record)")
+    warm = record.get("warm_start")
     lines = [f"# {meta.agent} policy for {meta.env_name}", "",
              f"- env: {meta.env_name} (observation {meta.obs_dim}, action {meta.action_dim})",
              f"- agent: {meta.agent}" + (f" (H = {meta.num_subgoals}, k = {meta.subgoal_steps})"
                                          if meta.num_subgoals else ""),
              f"- preset: {prov.get('preset', 'unknown')}",
              f"- update scheme: {meta.config.get('update_scheme', 'n/a (this agent has one update)')}",
-             f"- training steps: {meta.training_step}",
+             f"- precision: {precision}" + (f" (--precision auto: {choice['reason']})" if choice else ""),
+             f"- training steps: {meta.training_step}" + (f" (budget {spec['steps']})" if spec.get("steps") else ""),
+             f"- seed: {spec.get('seed', 'unknown')}",
+             f"- dataset: {dataset}",
+             *([f"- warm-started from {warm['policy']} at step {warm['step']}"] if warm else []),
              f"- training commit: {meta.training_commit}", ""]
     if success:
         episodes = f", {success['episodes']} episode(s) per task" if success["episodes"] else ""
@@ -125,6 +180,8 @@ def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path) -> 
         lines += ["Not evaluated at this step yet.", ""]
     lines += ["Evaluate it (OGBench's protocol):", "", "```", f"coghp eval {shlex.quote(str(out))} --episodes 50",
               "```", "", "Made with:", "", "```"]
+    lines.append(record.get("datagen_command") or "# the dataset's command was not recorded (made elsewhere, or "
+                 "before coghp datagen recorded it)")
     if prov.get("train_command"):
         lines.append(prov["train_command"])
     lines += [prov.get("export_command", ""), "```", ""]
@@ -158,8 +215,9 @@ def export(run_path: str | Path, out_dir: str | Path) -> Path:
         provenance={"preset": spec.get("preset", "unknown"), "train_command": train_command(spec) if spec else "",
                     "export_command": f"coghp export {shlex.quote(str(run_path))} --out {shlex.quote(str(out))}"})
     run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
-    card = policy_card(meta, measured_success(run_dir, meta.training_step), out)
-    return write_policy(out, meta, acting_state(agent, payload["agent"]), card)
+    card = policy_card(meta, measured_success(run_dir, meta.training_step), out, record)
+    name = payload["agent"]
+    return write_policy(out, meta, acting_state(agent, name), card, warm_start_state(agent, name))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -7,6 +7,11 @@ config) and the SHA-256 of weights.safetensors, so bit rot or a partial copy is 
 failed export (disk full, Ctrl-C) leaves the previous policy as it was; `read_policy` checks every
 field (types, dimensions, bounds, indices, the checksum, finite weights) with one-line
 `CheckpointError`s. `coghp_core.runtime.Policy` turns what it reads into a controller.
+
+POLICY_DIR/warm_start.safetensors (optional, checksum `warm_start_sha256`) holds, in bf16, every
+network tensor of the trained agent that weights.safetensors lacks (the value, its target, the
+critics), so that `coghp train --warm-start POLICY_DIR` rebuilds the whole agent
+(`coghp_core.export.warm_start_agent`); acting needs none of it.
 """
 from __future__ import annotations
 
@@ -32,6 +37,7 @@ FORMAT_VERSION = 2  # 2: weights_sha256 added
 WEIGHTS_NAME = "weights.safetensors"
 META_NAME = "policy.json"
 CARD_NAME = "README.md"
+WARM_NAME = "warm_start.safetensors"
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,7 @@ class PolicyMeta:
     training_commit: str = "unknown"
     exported_at: str = ""
     provenance: dict[str, Any] = field(default_factory=dict)  # preset, update scheme, commands (see export)
+    warm_start_sha256: str = ""  # of warm_start.safetensors; empty: the policy has none
 
 
 def is_policy_dir(path: str | Path) -> bool:
@@ -137,6 +144,9 @@ def read_meta(path: str | Path) -> PolicyMeta:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{meta_path} is not valid JSON ({getattr(exc, 'msg', exc)}); "
                               "re-export the policy") from None
+    except RecursionError:  # nesting deeper than Python's stack: not a policy.json this project wrote
+        raise CheckpointError(f"{meta_path} is nested too deeply to be a policy description; re-export the "
+                              "policy") from None
     return meta_from_json(raw, str(meta_path))
 
 
@@ -161,14 +171,40 @@ def read_policy(path: str | Path) -> tuple[PolicyMeta, dict[str, torch.Tensor]]:
     return meta, state
 
 
-def write_policy(out: str | Path, meta: PolicyMeta, state: dict[str, torch.Tensor], card: str | None = None) -> Path:
+def read_warm_start(path: str | Path) -> tuple[PolicyMeta, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """(meta, acting weights, warm-start tensors in fp32) of a policy directory exported with them."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load as safetensors_load
+
+    meta, state = read_policy(path)
+    warm_path = Path(path) / WARM_NAME
+    if not meta.warm_start_sha256 or not warm_path.is_file():
+        raise CheckpointError(f"{path} has no {WARM_NAME} (exported before warm starts existed): export its run "
+                              "again with `coghp export RUN --out DIR`, or train from scratch")
+    data = warm_path.read_bytes()
+    if hashlib.sha256(data).hexdigest() != meta.warm_start_sha256:
+        raise CheckpointError(f"{warm_path} does not match the SHA-256 recorded in {META_NAME} (damaged or "
+                              "partly copied): copy the policy again or re-export it")
+    try:
+        warm = safetensors_load(data)
+    except (SafetensorError, ValueError) as exc:
+        raise CheckpointError(f"{warm_path} is corrupt or truncated ({exc}); re-export the policy") from None
+    bad = non_finite_tensor(warm)
+    if bad:
+        raise CheckpointError(f"{warm_path} holds NaN or inf values ({bad}): re-export the policy from its run")
+    return meta, state, {k: v.float() if v.is_floating_point() else v for k, v in warm.items()}
+
+
+def write_policy(out: str | Path, meta: PolicyMeta, state: dict[str, torch.Tensor], card: str | None = None,
+                 warm: dict[str, torch.Tensor] | None = None) -> Path:
     """Write a complete policy directory at `out` (replacing one there) or raise, leaving `out` as it was.
+    `warm` (optional): the warm-start tensors, stored in bf16 as WARM_NAME.
 
     Files in an existing `out` that the export does not write (notes, plots) are carried over."""
     from safetensors.torch import save as safetensors_save
 
     out = Path(out)
-    bad = non_finite_tensor(state)
+    bad = non_finite_tensor(state) or (non_finite_tensor(warm) if warm else None)
     if bad:
         raise CheckpointError(f"refusing to export NaN or inf weights ({bad}): the run diverged; retrain it")
     if out.exists() and not out.is_dir():
@@ -176,19 +212,24 @@ def write_policy(out: str | Path, meta: PolicyMeta, state: dict[str, torch.Tenso
     if out.is_dir() and any(out.iterdir()) and not is_policy_dir(out):
         raise CheckpointError(f"{out} exists and is not a policy directory: pass --out a new or empty directory")
     weights = safetensors_save(state)
-    meta = dataclasses.replace(meta, weights_sha256=hashlib.sha256(weights).hexdigest())
+    warm_bytes = None if warm is None else safetensors_save(
+        {k: v.to(torch.bfloat16) if v.is_floating_point() else v for k, v in warm.items()})
+    meta = dataclasses.replace(meta, weights_sha256=hashlib.sha256(weights).hexdigest(),
+                               warm_start_sha256=hashlib.sha256(warm_bytes).hexdigest() if warm_bytes else "")
     check_meta(meta, f"the policy for {out}")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
     try:
         os.chmod(tmp, 0o755)  # mkdtemp makes 0700; policies are meant to be shared
         atomic_write_bytes(tmp / WEIGHTS_NAME, lambda f: f.write(weights))
+        if warm_bytes is not None:
+            atomic_write_bytes(tmp / WARM_NAME, lambda f: f.write(warm_bytes))
         write_json(tmp / META_NAME, dataclasses.asdict(meta))
         if card is not None:
             atomic_write_text(tmp / CARD_NAME, card)
         if out.is_dir():
             for item in out.iterdir():
-                if not (tmp / item.name).exists():
+                if item.name != WARM_NAME and not (tmp / item.name).exists():  # an old snapshot is not this one
                     (shutil.copytree if item.is_dir() else shutil.copy2)(item, tmp / item.name)
             # Two renames: a crash between them leaves the old policy in .NAME.old-PID beside `out`.
             old = out.parent / f".{out.name}.old-{os.getpid()}"

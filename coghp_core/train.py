@@ -8,6 +8,12 @@ has one writer at a time (RUN/.lock). Training stops at the first NaN or inf los
 one-line error and keeps the last good checkpoint. Ctrl-C stops after the current update, saves a
 checkpoint and exits 130; `coghp train --resume RUN` continues exactly (same batches, optimiser
 state and step count) as if never stopped.
+
+`coghp train --warm-start POLICY_DIR` starts a new run from an exported policy (one written with its
+warm_start.safetensors): the networks come back whole (acting weights exact, value and targets from
+their bf16 snapshot) with the policy's config (plus --set) and its step count, so --steps counts on
+from there; the Adam moments and the batch order start afresh (a run lost with its machine continues
+from its shipped policy, not from zero). config.json records the policy it started from.
 """
 from __future__ import annotations
 
@@ -30,10 +36,10 @@ from tqdm import tqdm
 from coghp_core import config as typed_config
 from coghp_core import presets
 from coghp_core.agents import AGENTS, entry_for_config, get_agent
-from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, load_checkpoint, non_finite_tensor,
+from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint, non_finite_tensor,
                                    save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler
-from coghp_core.errors import ConfigError, Interrupted, RunError, TrainingDiverged
+from coghp_core.errors import CheckpointError, ConfigError, Interrupted, RunError, TrainingDiverged
 from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
 from coghp_core.threads import ThreadGovernor, available_cpus
 
@@ -58,6 +64,7 @@ class TrainSpec:
     device: str | None = None  # None: cpu for a new run, the run's own on --resume
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
     tensorboard: bool = True  # TensorBoard event files in the run directory
+    warm_start: str | None = None  # an exported policy directory the run starts from (networks and step)
 
     @property
     def train_device(self) -> str:
@@ -108,6 +115,8 @@ def train_command(spec: dict[str, Any]) -> str:
         args += ["--set", f"{key}={json.dumps(value)}"]
     if spec.get("precision", "auto") != "auto":
         args += ["--precision", spec["precision"]]
+    if spec.get("warm_start"):
+        args += ["--warm-start", str(spec["warm_start"])]
     return shlex.join(args)
 
 
@@ -131,6 +140,8 @@ def fast_bf16(device: str) -> bool:
 
 
 def resolve_precision(requested: str, device: str) -> str:
+    """The precision a spec asks for; "auto" previews the hardware's likely pick (`--print-config`), which
+    training replaces by measurement (`measured_precision`)."""
     if requested not in PRECISIONS:
         raise ConfigError(f"--precision {requested!r} is not one of {', '.join(PRECISIONS)}")
     if requested != "auto":
@@ -153,6 +164,27 @@ def make_config(spec: TrainSpec):
         resolve_precision(spec.precision, spec.train_device)  # validates the name
     values.update(spec.overrides)
     return cfg_cls.from_dict(values)
+
+
+def measured_precision(spec: TrainSpec, cfg, train_ds: dict[str, np.ndarray], obs_dim: int, action_dim: int):
+    """`--precision auto` decided by timing the update both ways on the run's first batches (see
+    coghp_core.precision); None where the precision is given (--precision, --set) or the agent has none."""
+    from coghp_core import precision
+
+    if spec.precision != "auto" or "precision" in spec.overrides or not hasattr(cfg, "precision"):
+        return None
+    sampler = sampler_for(cfg, train_ds)
+    rng = np.random.default_rng([spec.seed, 1])  # its own generator: the run's batches stay as they were
+    batches = [sampler.sample(cfg.batch_size, rng) for _ in range(precision.WARMUP + precision.TIMED)]
+    agent_cls, _ = get_agent(spec.agent)
+
+    def make_agent(p: str):
+        return agent_cls(obs_dim, action_dim, dataclasses.replace(cfg, precision=p), device=spec.device, seed=spec.seed)
+
+    choice = precision.choose(make_agent, batches, spec.device)
+    print(f"precision auto: {choice.precision} (fp32 {1e3 * choice.fp32_update_s:.1f} ms, bf16 "
+          f"{1e3 * choice.bf16_update_s:.1f} ms per update on {choice.cpu}; {choice.reason})", flush=True)
+    return choice
 
 
 def sampler_for(cfg, dataset: dict[str, np.ndarray]) -> GoalSampler:
@@ -227,6 +259,50 @@ def tensorboard_writer(run: Path, purge_step: int | None):
     return SummaryWriter(log_dir=str(run), purge_step=purge_step)  # purge: a resume hides the lost steps
 
 
+def dataset_fingerprint(env_name: str, dataset_dir: str) -> str:
+    """SHA-256 of the training file: a resume refuses data regenerated under its run (the same size, too)."""
+    from coghp_core.data.dataset import dataset_path
+
+    return file_sha256(dataset_path(env_name, dataset_dir))
+
+
+def dataset_record(spec: TrainSpec) -> dict[str, Any]:
+    """The dataset file's SHA-256 and, where `coghp datagen` recorded it for this very file, the command that
+    made it (policy cards print it; a card cannot name a command that made other data)."""
+    from coghp_core.data.generate import read_datagen_record
+
+    sha = dataset_fingerprint(spec.env_name, spec.dataset_dir)
+    made = read_datagen_record(spec.dataset_dir, spec.env_name)
+    return {"dataset_sha256": sha, **({"datagen_command": made["command"]}
+                                      if made.get("train_sha256") == sha and made.get("command") else {})}
+
+
+def check_dataset(saved: dict[str, Any], spec: TrainSpec, train_ds: dict[str, np.ndarray], run: Path) -> None:
+    """RunError unless the dataset is the one the run trained on (its size, and its SHA-256 where recorded)."""
+    size = len(train_ds["observations"])
+    from coghp_core.data.dataset import dataset_path
+
+    fix = ("restore the file the run trained on, or start a new run (--out) on this one; `coghp datagen` "
+           "refuses to overwrite a dataset without --overwrite")
+    path = dataset_path(spec.env_name, spec.dataset_dir)
+    if saved.get("dataset_size") not in (None, size):
+        raise RunError(f"{run} trained on {saved['dataset_size']} transitions, {path} now holds {size}: {fix}")
+    if saved.get("dataset_sha256") not in (None, dataset_fingerprint(spec.env_name, spec.dataset_dir)):
+        raise RunError(f"{path} is not the file {run} trained on (its SHA-256 differs): {fix}")
+
+
+def restore_rngs(payload: dict[str, Any], where: Path) -> np.random.Generator:
+    """Put the checkpoint's NumPy and torch generator states back (the batches continue exactly)."""
+    np_rng = np.random.default_rng()
+    try:
+        np_rng.bit_generator.state = payload["np_rng"]
+        torch.set_rng_state(payload["torch_rng"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{where} holds a malformed random-generator state ({type(exc).__name__}): it was "
+                              "edited or damaged; resume from another checkpoint or retrain") from None
+    return np_rng
+
+
 def _read_run_config(run: Path) -> dict[str, Any]:
     path = run / "config.json"
     if not path.is_file():
@@ -234,7 +310,8 @@ def _read_run_config(run: Path) -> dict[str, Any]:
     try:
         saved = json.loads(path.read_text())
         spec = typed_config.from_dict(TrainSpec, saved["spec"])
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ConfigError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError, KeyError, TypeError,
+            ConfigError) as exc:
         raise RunError(f"{path} is damaged ({type(exc).__name__}: {str(exc)[:120]}); "
                        "start the run again with --overwrite") from None
     return dict(saved, spec=spec)
@@ -283,18 +360,25 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
                 raise RunError(f"{run} has no {CHECKPOINT_NAME} (it stopped before its first checkpoint, step "
                                f"{own.ckpt_every}): start it again with the same command and --overwrite")
             payload = load_checkpoint(run / CHECKPOINT_NAME)
+            if spec.steps < payload["step"]:
+                raise ConfigError(f"--steps {spec.steps} is below the {payload['step']} steps {run} has trained: "
+                                  f"pass --steps {payload['step']} or more (or leave it out to keep {own.steps})")
             agent = build_agent(payload, spec.device)
+            np_rng = restore_rngs(payload, run / CHECKPOINT_NAME)
+            _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
+            check_dataset(saved, spec, train_ds, run)
             write_json(run / "config.json", dict(saved, spec=dataclasses.asdict(spec)))  # --steps etc. given now
-            np_rng = np.random.default_rng()
-            np_rng.bit_generator.state = payload["np_rng"]
-            torch.set_rng_state(payload["torch_rng"])
             if spec.threads:
                 torch.set_num_threads(spec.threads)
-            _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
             return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
                          resumed=True)
     spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.train_device)
-    cfg = make_config(spec)
+    warm = None
+    if spec.warm_start:
+        warm, spec = _warm_start(spec)
+        cfg = warm[0].cfg
+    else:
+        cfg = make_config(spec)
     run = Path(spec.out or f"runs/{spec.env_name}-{spec.agent}-s{spec.seed}")
     _refuse_existing(run, overwrite)  # before the dataset loads, so a mistake costs nothing
     if spec.threads:
@@ -308,12 +392,46 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
         _refuse_existing(run, overwrite)  # again under the lock: another writer may have started meanwhile
         clear_run(run)
         obs_dim, action_dim = train_ds["observations"].shape[1], train_ds["actions"].shape[1]
-        agent_cls, _ = get_agent(spec.agent)
-        agent = agent_cls(obs_dim, action_dim, cfg, device=spec.device, seed=spec.seed)
+        record = {}
+        if warm is not None:
+            agent, meta = warm
+            if (meta.obs_dim, meta.action_dim) != (obs_dim, action_dim):
+                raise ConfigError(f"--warm-start {spec.warm_start} acts on {meta.obs_dim}-D observations and "
+                                  f"{meta.action_dim}-D actions, the dataset has {obs_dim} and {action_dim}: "
+                                  "pass the dataset the policy was trained on (--dataset-dir)")
+            record["warm_start"] = {"policy": spec.warm_start, "step": meta.training_step,
+                                    "weights_sha256": meta.weights_sha256, "training_commit": meta.training_commit}
+        else:
+            choice = measured_precision(spec, cfg, train_ds, obs_dim, action_dim)
+            if choice is not None:
+                cfg = dataclasses.replace(cfg, precision=choice.precision)
+                record["precision_choice"] = choice.record()
+            agent_cls, _ = get_agent(spec.agent)
+            agent = agent_cls(obs_dim, action_dim, cfg, device=spec.device, seed=spec.seed)
         write_json(run / "config.json", {"spec": dataclasses.asdict(spec), "config": cfg.to_dict(),
                                          "obs_dim": obs_dim, "action_dim": action_dim, "commit": git_commit(),
-                                         "dataset_size": int(len(train_ds["observations"]))})
+                                         "dataset_size": int(len(train_ds["observations"])), **dataset_record(spec),
+                                         **record})
         return _loop(spec, run, agent, np.random.default_rng(spec.seed), 0.0, train_ds, show_progress, resumed=False)
+
+
+def _warm_start(spec: TrainSpec):
+    """((agent, policy meta), spec filled in from the policy) for `--warm-start POLICY_DIR`."""
+    from coghp_core.export import warm_start_agent
+
+    overrides = dict(spec.overrides)
+    if spec.precision != "auto":
+        overrides["precision"] = spec.precision
+    agent, meta = warm_start_agent(spec.warm_start, overrides, device=spec.train_device, seed=spec.seed)
+    if spec.env_name and spec.env_name != meta.env_name:
+        raise ConfigError(f"--warm-start {spec.warm_start} was trained on {meta.env_name}, not {spec.env_name}: "
+                          "drop --env (the policy's own is used) or pass a policy of that env")
+    if spec.steps <= meta.training_step:
+        raise ConfigError(f"--steps {spec.steps} does not go past the policy's {meta.training_step} training steps: "
+                          "pass a larger --steps (the step count continues from the policy's)")
+    spec = dataclasses.replace(spec, env_name=meta.env_name, agent=meta.agent,
+                               preset=str(meta.provenance.get("preset", spec.preset)))
+    return (agent, meta), spec
 
 
 def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapsed: float,
@@ -431,6 +549,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value, e.g. --set num_subgoals=2 --set backbone=transformer")
     p.add_argument("--resume", metavar="RUN", help="continue the run in RUN exactly where its checkpoint stopped")
+    p.add_argument("--warm-start", metavar="POLICY_DIR",
+                   help="start a new run from a policy exported by coghp export: its networks, config (plus --set) "
+                        "and step count (--steps counts on from it); Adam and the batch order start afresh")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the run already in --out (without it, an existing run is never touched)")
     p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
@@ -445,21 +566,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "with --device cpu (the same run, though not bit for bit what the GPU would have computed)")
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
-                        "auto picks bf16 on CPUs with AMX and on CUDA GPUs with bf16, else fp32. "
-                        "Acting and evaluation are always fp32.")
+                        "auto times a few updates both ways on the first batches and takes the faster (on a CPU "
+                        "without AMX fp32 until a paired fp32/bf16 learning comparison is recorded), and "
+                        "records both timings in RUN/config.json. Acting and evaluation are always fp32.")
     p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false",
                    help="write no TensorBoard event files (metrics.csv is written either way)")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.resume and not args.env_name:
-        raise ConfigError("--env is required (or --resume RUN)")
+    if not args.resume and not args.env_name and not args.warm_start:
+        raise ConfigError("--env is required (or --resume RUN, or --warm-start POLICY_DIR)")
+    if args.resume and args.warm_start:
+        raise ConfigError("--resume continues a run and --warm-start begins one: give one of them")
     spec = TrainSpec(env_name=args.env_name or "", agent=args.agent, preset=args.preset, steps=args.steps,
                      seed=args.seed, dataset_dir=args.dataset_dir, out=args.out,
                      overrides=parse_overrides(args.overrides), log_every=args.log_every, ckpt_every=args.ckpt_every,
                      eval_every=args.eval_every, eval_episodes=args.eval_episodes, threads=args.threads,
-                     device=args.device, precision=args.precision, tensorboard=args.tensorboard)
+                     device=args.device, precision=args.precision, tensorboard=args.tensorboard,
+                     warm_start=args.warm_start)
     if args.print_config:
         print(json.dumps(make_config(spec).to_dict(), indent=2))
         return 0

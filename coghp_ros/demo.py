@@ -94,8 +94,9 @@ def policy_env(policy_dir: Path) -> str:
                               "`coghp train ...` then `coghp export RUN --out DIR`, and pass --policy DIR")
     try:
         return str(json.loads(meta.read_text())["env_name"])
-    except (json.JSONDecodeError, KeyError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{meta} is unreadable ({exc}); re-export the policy") from None
+    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError, RecursionError) as exc:
+        raise CheckpointError(f"{meta} is unreadable ({type(exc).__name__}: {str(exc)[:80]}); "
+                              "re-export the policy") from None
 
 
 def ogbench_env(name: str) -> str:

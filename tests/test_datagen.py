@@ -1,6 +1,7 @@
 """Offline OGBench dataset generation: format, OGBench's procedure, determinism, atomic writes, CLI."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -366,3 +367,23 @@ def test_cli_rejects_zero_workers_in_one_line(tmp_path: Path, capsys: pytest.Cap
     assert datagen_cli(["datagen", "--env", NAV, "--out", str(tmp_path), "--workers", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--workers must be at least 1" in err and "\n" not in err
+
+
+def test_cli_datagen_refuses_to_overwrite_a_dataset_without_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                      datagen_cli) -> None:
+    for existing in (f"{NAV}.npz", f"{NAV}-val.npz"):
+        out = tmp_path / existing.replace(".", "_")
+        out.mkdir()
+        (out / existing).write_bytes(b"a run trained on this")
+        assert datagen_cli(["datagen", "--env", NAV, "--episodes", "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"{out / existing} already exists" in err and "--overwrite" in err and err.count("\n") == 1
+        assert (out / existing).read_bytes() == b"a run trained on this"
+    assert datagen_cli(["datagen", "--env", NAV, "--episodes", "1", "--out", str(out), "--overwrite"]) == 0
+    assert np.load(out / f"{NAV}-val.npz")["observations"].shape == (1001, 2)  # replaced by one real episode
+    # ... and the command that made this very file is recorded beside it (runs and policy cards show it).
+    from coghp_core.checkpoint import file_sha256
+
+    record = json.loads(gen.datagen_record_path(out, NAV).read_text())
+    assert record == {"command": f"coghp datagen --env {NAV} --out {out} --seed 0 --episodes 1",
+                      "train_sha256": file_sha256(out / f"{NAV}.npz")}

@@ -208,3 +208,27 @@ def test_a_policy_card_update_scheme_reads_from_its_config(run_and_policy):
     assert copy.deepcopy(meta)["weights_sha256"] == hashlib.sha256(
         (run_and_policy[1] / "weights.safetensors").read_bytes()).hexdigest()
     assert torch.tensor(meta["action_low"]).tolist() == [-1.0, -1.0]
+
+
+def test_policy_card_is_written_from_the_runs_own_record(tiny_pointmaze, tmp_path):
+    from coghp_core.checkpoint import file_sha256
+    from coghp_core.data.generate import datagen_record_path
+
+    data = shutil.copytree(tiny_pointmaze, tmp_path / "data")
+    sha = file_sha256(data / f"{ENV}.npz")
+    made = f"coghp datagen --env {ENV} --out {data} --seed 3 --episodes 6"
+    datagen_record_path(data, ENV).write_text(json.dumps({"command": made, "train_sha256": sha}))
+    run = train(TrainSpec(env_name=ENV, steps=2, seed=5, dataset_dir=str(data), out=str(tmp_path / "run"),
+                          overrides=SMALL, log_every=1, ckpt_every=2, threads=1, precision="fp32", tensorboard=False),
+                show_progress=False)
+    size = json.loads((run / "config.json").read_text())["dataset_size"]
+    card = (export(run, tmp_path / "p") / "README.md").read_text()
+    for line in ("- precision: fp32\n", "- training steps: 2 (budget 2)\n", "- seed: 5\n",
+                 f"- dataset: {ENV}.npz in {data}, {size} transitions, SHA-256 {sha[:16]}\n", made + "\n"):
+        assert line in card, line
+    # A datagen record of other data (regenerated since) is not this run's: the card says it is unknown.
+    datagen_record_path(data, ENV).write_text(json.dumps({"command": made, "train_sha256": "0" * 64}))
+    run = train(TrainSpec(env_name=ENV, steps=1, seed=5, dataset_dir=str(data), out=str(tmp_path / "run2"),
+                          overrides=SMALL, threads=1, precision="fp32", tensorboard=False), show_progress=False)
+    card = (export(run, tmp_path / "p2") / "README.md").read_text()
+    assert made not in card and "# the dataset's command was not recorded" in card

@@ -375,3 +375,100 @@ def test_a_failing_periodic_evaluation_keeps_its_updates_and_a_resume_runs_it(ti
         rows = [(int(r["step"]), float(r["overall"])) for r in csv.DictReader(f)]
     assert rows == [(3, 0.3), (6, 0.6)]  # step 3 evaluated by the resumed run, before any update
     assert steps_in(run / "metrics.csv") == [1, 2, 3, 4, 5, 6]
+
+
+# ---- issue 35, minor findings: resume checks, stale files, hand-edited files ---------------------------
+
+def test_resume_below_the_runs_step_is_refused_and_leaves_its_config(tiny_pointmaze, tmp_path, capsys):
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 4), show_progress=False)
+    before = (run / "config.json").read_bytes()
+    code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
+    assert code == 2 and "--steps 3 is below the 4 steps" in one_line(err) and "pass --steps 4 or more" in err
+    assert (run / "config.json").read_bytes() == before and load_checkpoint(run)["step"] == 4
+
+
+def test_resume_refuses_a_dataset_changed_under_its_run(tiny_pointmaze, tmp_path, capsys):
+    import shutil
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_pointmaze, data)
+    run = train(spec(data, tmp_path / "run", 2), show_progress=False)
+    record = json.loads((run / "config.json").read_text())
+    assert len(record["dataset_sha256"]) == 64
+    before = (run / "config.json").read_bytes()
+    path = data / f"{ENV}.npz"
+    arrays = dict(np.load(path))
+    arrays["observations"][0, 0] += 0.01  # the same size, other data (e.g. another datagen seed)
+    np.savez(path, **arrays)
+    code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
+    assert code == 2 and f"{path} is not the file {run} trained on" in one_line(err)
+    assert (run / "config.json").read_bytes() == before and load_checkpoint(run)["step"] == 2
+    # A run recorded before the SHA-256 was: its size is still checked.
+    shutil.copy2(tiny_pointmaze / f"{ENV}.npz", path)
+    n = record.pop("dataset_size")
+    del record["dataset_sha256"]
+    (run / "config.json").write_text(json.dumps(dict(record, dataset_size=n + 10)))
+    code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
+    assert code == 2 and f"trained on {n + 10} transitions, {path} now holds {n}" in one_line(err)
+    # The file it trained on back in place: the resume goes on.
+    (run / "config.json").write_bytes(before)
+    assert run_cli(capsys, "train", "--resume", str(run), "--steps", "3")[0] == 0
+    assert load_checkpoint(run)["step"] == 3
+
+
+def test_a_temporary_checkpoint_left_by_a_kill_is_removed_at_the_next_write(tiny_pointmaze, tmp_path):
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
+    stale = run / ".checkpoint.pt.k9w3x1.tmp"  # what atomic_write_bytes leaves when killed mid-write
+    stale.write_bytes(b"half a checkpoint")
+    other = run / ".metrics.csv.k9w3x1.tmp"  # not a checkpoint's: left alone
+    other.write_bytes(b"x")
+    train(TrainSpec(env_name=ENV, steps=4), resume=str(run), show_progress=False)
+    assert not stale.exists() and other.exists() and load_checkpoint(run)["step"] == 4
+
+
+def _edited_checkpoint(run: Path, **changes) -> None:
+    payload = torch.load(run / "checkpoint.pt", weights_only=True)
+    payload.update(changes)
+    ckpt_mod.save_checkpoint(run / "checkpoint.pt", payload)  # valid CRCs: only the content is wrong
+
+
+@pytest.mark.parametrize("changes, fragment", [
+    ({"step": "x"}, "has a malformed step ('x')"),
+    ({"step": True}, "has a malformed step (True)"),
+    ({"obs_dim": -2}, "has a malformed obs_dim (-2)"),
+    ({"config": [1, 2]}, "has a malformed config ([1, 2])"),
+])
+def test_hand_edited_checkpoints_are_one_line_errors_in_export_resume_eval_and_plot(
+        tiny_pointmaze, tmp_path, capsys, changes, fragment):
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
+    _edited_checkpoint(run, **changes)
+    for argv in (["export", str(run), "--out", str(tmp_path / "policy")], ["train", "--resume", str(run)],
+                 ["eval", str(run), "--episodes", "1", "--tasks", "1"], ["plot", str(run), "--tasks", "1"]):
+        code, err = run_cli(capsys, *argv)
+        assert code == 2 and fragment in one_line(err) and "edited or damaged" in err, argv
+
+
+@pytest.mark.parametrize("rng", [{"np_rng": {"bit_generator": "PCG64", "state": "garbage"}},
+                                 {"np_rng": "not a state"}, {"torch_rng": torch.zeros(3)}])
+def test_a_malformed_rng_state_is_a_one_line_error_on_resume(tiny_pointmaze, tmp_path, capsys, rng):
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
+    before = (run / "config.json").read_bytes()
+    _edited_checkpoint(run, **rng)
+    code, err = run_cli(capsys, "train", "--resume", str(run), "--steps", "3")
+    assert code == 2 and "holds a malformed random-generator state" in one_line(err)
+    assert (run / "config.json").read_bytes() == before
+
+
+def test_a_deeply_nested_policy_json_is_a_one_line_error(tiny_policy_dir, tmp_path, capsys):
+    import shutil
+
+    from coghp_ros.demo import policy_env
+
+    policy = tmp_path / "policy"
+    shutil.copytree(tiny_policy_dir, policy)
+    (policy / "policy.json").write_text("[" * 100_000 + "]" * 100_000)
+    for argv in (["eval", str(policy), "--episodes", "1", "--tasks", "1"], ["plot", str(policy), "--tasks", "1"]):
+        code, err = run_cli(capsys, *argv)
+        assert code == 2 and "nested too deeply" in one_line(err), argv
+    with pytest.raises(CheckpointError, match="is unreadable \\(RecursionError"):
+        policy_env(policy)

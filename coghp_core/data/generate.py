@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import json
 import multiprocessing
 import os
 import queue
 import secrets
+import shlex
 import signal
 import time
 import zipfile
@@ -537,6 +539,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="processes collecting episodes side by side (at most one per core); N > 1 draws "
                              "each process's seed from (S, its index), so the files are another sample than "
                              "N = 1 gives: same S and N, same files")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace ENV.npz and ENV-val.npz already in DIR (without it they are never touched: "
+                             "a training run depends on its dataset, and its resume checks the file)")
     parser.epilog = (
         "Supported: pointmaze-{medium,large,giant}-{navigate,stitch}-v0, "
         "cube-{single,double,triple,quadruple}-{play,noisy}-v0, scene-{play,noisy}-v0, "
@@ -549,7 +554,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def datagen_record_path(out_dir: str | Path, env_name: str) -> Path:
+    """DIR/ENV.datagen.json: the command that wrote DIR/ENV.npz and that file's SHA-256."""
+    return Path(out_dir).expanduser() / f"{env_name}.datagen.json"
+
+
+def read_datagen_record(out_dir: str | Path, env_name: str) -> dict[str, Any]:
+    """The datagen record of a dataset, or {} where there is none (made elsewhere, or before records)."""
+    try:
+        record = json.loads(datagen_record_path(out_dir, env_name).read_text())
+    except (OSError, ValueError, RecursionError):
+        return {}
+    return record if isinstance(record, dict) else {}
+
+
+def cli_command(args: argparse.Namespace) -> str:
+    """The `coghp datagen` command line these arguments are (what a policy card shows)."""
+    words = ["coghp", "datagen", "--env", args.env, "--out", str(args.out), "--seed", str(args.seed)]
+    for name in ("episodes", "expert"):
+        if getattr(args, name, None) is not None:
+            words += [f"--{name}", str(getattr(args, name))]
+    if args.workers != 1:
+        words += ["--workers", str(args.workers)]
+    return shlex.join(words)
+
+
 def run(args: argparse.Namespace) -> int:
+    existing = [p for p in (args.out / f"{args.env}.npz", args.out / f"{args.env}-val.npz") if p.exists()]
+    if existing and not args.overwrite:
+        raise ConfigError(f"{existing[0]} already exists (runs trained on it check it on resume): pass --overwrite "
+                          "to replace it, or another --out")
     start = time.perf_counter()
     stats: dict[str, float] = {}
     paths = generate(args.env, args.out, episodes=getattr(args, "episodes", None), seed=args.seed,
@@ -560,6 +594,10 @@ def run(args: argparse.Namespace) -> int:
             steps = len(data["terminals"])
             episodes = int(np.count_nonzero(data["terminals"]))
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {episodes} episodes, {steps} steps)")
+    from coghp_core.checkpoint import file_sha256, write_json  # torch: the collection itself needs none
+
+    write_json(datagen_record_path(args.out, args.env), {"command": cli_command(args),
+                                                        "train_sha256": file_sha256(paths[0])})
     if "goals_reached" in stats:
         print(f"collection: {stats['goals_reached']} goals reached in {stats['episodes']} episodes "
               f"({stats['goals_per_episode']:.2f} per episode), {stats['episodes_reaching_goal']:.0%} of episodes "
