@@ -191,7 +191,8 @@ def measure(client: Client, executor, msgs, args, proc) -> dict:
     return dict(rt=rt, cpu_ms=cpu_ms, inference=inference, rows=rows, best=best)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--policy", required=True, help="exported policy directory")
     parser.add_argument("--executable", default=str(Path(sys.prefix) / "bin" / "policy_node"),
@@ -202,7 +203,7 @@ def main() -> int:
                         help="comma-separated sustained rates to try, rising (default: %(default)s)")
     parser.add_argument("--domain-id", type=int, default=180 + os.getpid() % 40)
     parser.add_argument("--out", type=Path, help="write a markdown summary here")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
 
     obs, goal, known = _distinct_observations(args.policy, max(int(max(args.rates) * args.seconds), 1000))
     msgs = [_msg(o) for o in obs]
@@ -242,7 +243,7 @@ def main() -> int:
             if r["unmatched"]:  # a reply that came after its sustained step gave up on it
                 print(f"warning: {label}: {r['unmatched']} replies matched no pending observation", flush=True)
         if args.out:
-            _write(args.out, args, results, (load_before, os.getloadavg()))
+            _write(args.out, args, argv, results, (load_before, os.getloadavg()))
     finally:
         client.destroy_node()
         rclpy.try_shutdown()
@@ -269,12 +270,13 @@ def _policy_line(policy: str) -> str:
             f"{meta['action_dim']}; node defaults (event mode, 1 thread, EventsExecutor).")
 
 
-def _write(path: Path, args, results: dict, load: tuple) -> None:
+def _write(path: Path, args, argv: list[str], results: dict, load: tuple) -> None:
+    """The markdown summary; its command line is this run's own, every argument as given."""
     (b1, b5, b15), (a1, a5, a15) = load
     lines = [
         "# policy_node latency",
         "",
-        f"Command: `.venv/bin/python benchmarks/policy_node_latency.py --policy {args.policy}` "
+        f"Command: `{shlex.join(['.venv/bin/python', 'benchmarks/policy_node_latency.py', *argv])}` "
         f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
         f"Machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python "
         f"{platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS).  ",
