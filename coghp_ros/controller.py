@@ -7,14 +7,15 @@ and tested here directly.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 
 from coghp_core.errors import CoGHPError
-from coghp_ros.diagnostics import InferenceStats, Report, Snapshot, assess
-from coghp_ros.messages import InvalidMessage, goal_from_pose, vector_from_data
+from coghp_ros.diagnostics import InferenceStats, Level, Report, Snapshot, assess
+from coghp_ros.messages import MAX_ABS_VALUE, InvalidMessage, goal_from_pose, vector_from_data
 
 if TYPE_CHECKING:
     from coghp_core.runtime import Policy, PolicyMeta, PolicyOutput
@@ -43,21 +44,28 @@ def check_xy_indices(meta: PolicyMeta) -> None:
 
 
 class Controller:
-    """Holds the policy, the goal, the latest observation and the enabled flag.
+    """Holds the policy, the goal, the latest observation, the enabled flag and the stop state.
 
     `event_mode`: `observe` acts on every valid observation. Otherwise (timer mode) `observe` only
-    stores it and `act_on_latest` acts, refusing observations older than `observation_timeout`
-    seconds (0 disables the check). Times are seconds on whatever clock the caller uses.
+    stores it and `tick` acts on the newest. In both modes `tick` (called at the node's rate) stops
+    the robot once the newest observation is older than `command_timeout` seconds (0: never).
+    Times are seconds on whatever clock the caller uses.
+
+    The fail-safe: every reason to stop acting goes through `halt`, which makes the stop action
+    due once if an action went out since the last stop; the node publishes what `take_stop` returns
+    after each callback. With `repeat_stop`, `tick` makes it due again at every call while stopped.
     """
 
     def __init__(self, policy: Policy, *, event_mode: bool, temperature: float = 0.0,
-                 observation_timeout: float = 0.0) -> None:
+                 command_timeout: float = 0.0, send_stop: bool = True, repeat_stop: bool = False) -> None:
         check_xy_indices(policy.meta)
         self.policy = policy
         self.meta = policy.meta
         self.event_mode = event_mode
         self.temperature = temperature
-        self.observation_timeout = observation_timeout
+        self.command_timeout = command_timeout
+        self.send_stop = send_stop
+        self.repeat_stop = repeat_stop
         self.enabled = True
         self.goal: np.ndarray | None = None
         self.observation: np.ndarray | None = None
@@ -66,69 +74,137 @@ class Controller:
         self.stats = InferenceStats()
         self.observations = 0
         self.actions = 0
+        self.stops = 0
         self.rejected_total = 0
         self._rng = np.random.default_rng()
         self._low = np.asarray(self.meta.action_low, dtype=np.float32)
         self._high = np.asarray(self.meta.action_high, dtype=np.float32)
         self._rejected_since_report = 0
         self._last_rejection: str | None = None
-        self._invalid: dict[str, bool] = {"observation": False, "goal": False}
+        self._invalid: dict[str, str | None] = {"observation": None, "goal": None}  # why the newest was refused
+        self._goal_stamp: int | None = None  # ns, of the goal_pose in force; None: unstamped or none
+        self._incompatible: dict[str, str] = {}  # kind -> a publisher whose QoS cannot match, until one arrives
         self._action_failure: str | None = None  # why the newest action was refused; None once one passes
+        self._subgoal_failure: str | None = None  # why the newest decoded chain was refused
+        self.subgoals_refused = 0
+        self._moving = False  # an action went out since the last stop action
+        self._stop_due = False
+        self.stopped = False  # a stop action went out and no action since (what repeat_stop repeats)
+        self._halt: tuple[Level, str] | None = None  # why it is not acting; None while acting
+        self._busy = 0.0  # seconds spent in observe since the last report
+        self._period_start = time.perf_counter()
 
     # --- inputs -----------------------------------------------------------------------------
     def observe(self, data: Sequence[float], now: float, decode: bool = True) -> PolicyOutput | None:
         """Store a checked observation; in event mode return the action for it (or None).
 
         `decode`: also decode the subgoal chain (skip it when nobody looks at it). Raises
-        InvalidMessage for a refused observation and RejectedAction for a refused action."""
-        obs = self._checked("observation", lambda: vector_from_data(data, self.meta.obs_dim, "observation"))
-        self.observation, self.observation_time = obs, now
-        self.observations += 1
-        return self._act(obs, decode) if self.event_mode else None
+        InvalidMessage for a refused observation and RejectedAction for a refused action; both stop."""
+        start = time.perf_counter()
+        try:
+            obs = self._checked("observation", lambda: vector_from_data(data, self.meta.obs_dim, "observation"))
+            self.observation, self.observation_time = obs, now
+            self.observations += 1
+            return self._act(obs, decode) if self.event_mode else None
+        finally:
+            self._busy += time.perf_counter() - start
 
     def set_goal(self, data: Sequence[float]) -> None:
-        """A full goal state. A refused goal leaves the previous one in force."""
+        """A full goal state (it carries no stamp). A refused goal leaves the previous one in force."""
         self.goal = self._checked("goal", lambda: vector_from_data(data, self.meta.goal_dim, "goal"))
+        self._goal_stamp = None
 
     def set_goal_pose(self, msg: PoseStamped, frame_id: str) -> None:
-        """A target position written into the policy's goal template (navigation policies)."""
-        self.goal = self._checked("goal", lambda: goal_from_pose(msg, self.policy, frame_id, self.meta.goal_dim))
+        """A target position completed into a full goal from the policy's goal template. A stamped pose
+        older than the stamped pose in force is refused (two latched publishers, a late delivery); an
+        unstamped one (stamp 0, `ros2 topic pub`'s default) always counts as the newest."""
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
-    def act_on_latest(self, now: float, decode: bool = True) -> PolicyOutput | None:
-        """Timer mode: the action for the newest observation, unless there is none or it is stale."""
-        if self.observation is None or self._stale(now):
-            return None
-        return self._act(self.observation, decode)
+        def parse() -> np.ndarray:
+            if stamp and self._goal_stamp is not None and stamp < self._goal_stamp:
+                raise InvalidMessage(f"goal_pose stamped {stamp * 1e-9:.3f} s is older than the goal in force "
+                                     f"(stamped {self._goal_stamp * 1e-9:.3f} s): ignored; stamp goals with the "
+                                     "time they were given")
+            return goal_from_pose(msg, self.policy, frame_id, self.meta.goal_dim)
+
+        self.goal = self._checked("goal", parse)
+        self._goal_stamp = stamp or self._goal_stamp
+
+    def note_incompatible(self, kind: str, note: str) -> None:
+        """A publisher of an input ("observation" or "goal") that its QoS keeps from matching: reported
+        until a valid message of that kind arrives."""
+        self._incompatible[kind] = note
+
+    def tick(self, now: float, decode: bool = True) -> PolicyOutput | None:
+        """The periodic step of both modes: stop on stale input; in timer mode the action for the newest
+        valid observation; with `repeat_stop`, the stop action again while stopped."""
+        out = None
+        if self._stale(now):
+            self.halt(f"observation stale: {now - self.observation_time:.2f} s old, "
+                      f"command_timeout {self.command_timeout:g} s", Level.WARN)
+        elif not self.event_mode and self.observation is not None and self._invalid["observation"] is None:
+            out = self._act(self.observation, decode)
+        if out is None and self.stopped and self.repeat_stop and self.send_stop:
+            self._stop_due = True
+        return out
 
     def stop_action(self) -> np.ndarray:
         """The safe stop: the zero action (moved into the bounds where zero lies outside them)."""
         return np.clip(np.zeros_like(self._low), self._low, self._high)
 
-    def record_failure(self, reason: str) -> None:
-        """A callback failed outside the controller: count it as a refused message for the report."""
+    def halt(self, reason: str, level: Level = Level.WARN) -> None:
+        """The one stop path: stop acting because of `reason`. If an action went out since the last stop,
+        the stop action becomes due and `reason` is kept (until the next action) for the report; an
+        ERROR `level` keeps the report ERROR until then."""
+        if self._moving:
+            self._halt = (level, reason)
+            self._stop_due = self.send_stop
+            self._moving = False
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why it is not acting (the first reason since the last action); None while acting."""
+        return None if self._halt is None else self._halt[1]
+
+    def take_stop(self) -> np.ndarray | None:
+        """The stop action to publish now, once per `halt` (and per repeating `tick`); else None."""
+        if not self._stop_due:
+            return None
+        self._stop_due, self.stopped = False, True
+        self.stops += 1
+        return self.stop_action()
+
+    def record_failure(self, reason: str, stop: bool = True) -> None:
+        """A callback failed outside the controller: count it as a refused message for the report and,
+        where it was on the control path (`stop`), stop."""
         self._reject(reason)
+        if stop:
+            self.halt(reason, Level.ERROR)
 
     # --- services ---------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the goal, the observation and the last output; counters and timings stay."""
-        self.goal = self.observation = self.observation_time = self.last_output = None
-        self._invalid = dict.fromkeys(self._invalid, False)
+        self.goal = self.observation = self.observation_time = self.last_output = self._goal_stamp = None
+        self._invalid = dict.fromkeys(self._invalid)
 
     # --- health -----------------------------------------------------------------------------
     def report(self, now: float, active: bool = True) -> Report:
         """Status for the period since the previous report (which this call closes)."""
+        clock = time.perf_counter()
         snap = Snapshot(
             active=active, enabled=self.enabled, has_goal=self.goal is not None,
             observation_age=None if self.observation_time is None else now - self.observation_time,
-            stale_after=self._stale_after(),
+            stale_after=self.command_timeout if self.command_timeout > 0 else None,
             rejected_since_report=self._rejected_since_report,
-            latest_input_invalid=any(self._invalid.values()),
             last_rejection=self._last_rejection,
-            latest_action_invalid=self._action_failure is not None,
-            last_action_failure=self._action_failure,
+            invalid_observation=self._invalid["observation"], invalid_goal=self._invalid["goal"],
+            last_action_failure=self._action_failure, subgoal_failure=self._subgoal_failure,
+            stopped=self._halt,
+            incompatible=next(iter(self._incompatible.values()), None),
+            busy_fraction=self._busy / max(clock - self._period_start, 1e-9), period=clock - self._period_start,
             actions_published=self.actions,
         )
-        self._rejected_since_report = 0
+        self._rejected_since_report, self._busy, self._period_start = 0, 0.0, clock
         level, message = assess(snap)
         m = self.meta
         values = [
@@ -142,9 +218,14 @@ class Controller:
             ("goal set", str(self.goal is not None).lower()),
             ("observations received", str(self.observations)),
             ("actions published", str(self.actions)),
+            ("stop actions published", str(self.stops)),
+            ("subgoal chains refused", str(self.subgoals_refused)),
+            ("stopped because", "" if self._halt is None else self._halt[1]),
             ("messages rejected", str(self.rejected_total)),
             ("messages rejected since last report", str(snap.rejected_since_report)),
             ("last rejection", self._last_rejection or ""),
+            ("incompatible publisher", "; ".join(self._incompatible.values())),
+            ("busy answering observations", f"{snap.busy_fraction:.0%}"),
         ]
         values += [(f"inference {k} ms", f"{v:.3f}") for k, v in self.stats.summary_ms().items()]
         return Report(level=level, message=message, values=values)
@@ -155,9 +236,12 @@ class Controller:
             value = parse()
         except InvalidMessage as exc:
             self._reject(str(exc))
-            self._invalid[kind] = True
+            self._invalid[kind] = str(exc)
+            if kind == "observation":  # a broken sensor stream: stop rather than act on an older reading
+                self.halt(str(exc))  # reported as ERROR while it is the newest
             raise
-        self._invalid[kind] = False
+        self._invalid[kind] = None
+        self._incompatible.pop(kind, None)
         return value
 
     def _reject(self, reason: str) -> None:
@@ -165,12 +249,9 @@ class Controller:
         self._rejected_since_report += 1
         self._last_rejection = reason
 
-    def _stale_after(self) -> float | None:
-        return None if self.event_mode or self.observation_timeout <= 0 else self.observation_timeout
-
     def _stale(self, now: float) -> bool:
-        limit = self._stale_after()
-        return limit is not None and self.observation_time is not None and now - self.observation_time > limit
+        return (self.command_timeout > 0 and self.observation_time is not None
+                and now - self.observation_time > self.command_timeout)
 
     def _act(self, obs: np.ndarray, decode: bool) -> PolicyOutput | None:
         if not self.enabled or self.goal is None:
@@ -190,6 +271,15 @@ class Controller:
             self._refuse_action(f"policy produced an invalid action {action.tolist()} "
                                 f"(expected {self._low.size} finite values within bounds); not published")
         self._action_failure = None
+        if out.subgoals is not None:  # what people see (topic, markers, recording) must not be garbage either
+            bad = ~np.isfinite(out.subgoals) | (np.abs(out.subgoals) > MAX_ABS_VALUE)
+            self._subgoal_failure = None if not bad.any() else (
+                f"policy decoded a subgoal value {out.subgoals[bad][0]:.3g} (expected finite values within "
+                f"|x| <= {MAX_ABS_VALUE:.0e}); subgoals and markers not published")
+            if self._subgoal_failure:
+                out = replace(out, subgoals=None)
+                self.subgoals_refused += 1
+        self._moving, self.stopped, self._halt, self._stop_due = True, False, None, False
         self.actions += 1
         self.last_output = out
         return out
@@ -197,4 +287,5 @@ class Controller:
     def _refuse_action(self, reason: str) -> None:
         self._reject(reason)
         self._action_failure = reason
+        self.halt(reason)  # reported as ERROR until an action passes
         raise RejectedAction(reason)

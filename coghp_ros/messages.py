@@ -7,11 +7,16 @@ one line naming the problem and the expected length.
 from __future__ import annotations
 
 import array
-from typing import Protocol, Sequence
+from typing import TYPE_CHECKING, Protocol, Sequence
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension
+
+from coghp_ros.world import cube_goal, is_manipulation, quaternion_yaw
+
+if TYPE_CHECKING:
+    from coghp_core.policy_format import PolicyMeta
 
 # Finite values beyond this are still nonsense for any OGBench state or goal (positions are tens of
 # metres, joint values a few radians): reject them instead of feeding them to the networks.
@@ -26,8 +31,10 @@ class InvalidMessage(ValueError):
     """An input message the controller refuses; str() is a one-line reason."""
 
 
-class GoalFromXY(Protocol):
-    """The part of `coghp_core.runtime.Policy` that turns a position into a full goal vector."""
+class PoseGoals(Protocol):
+    """The part of `coghp_core.runtime.Policy` that completes a target pose into a full goal vector."""
+
+    meta: PolicyMeta
 
     def goal_from_xy(self, x: float, y: float) -> np.ndarray: ...
 
@@ -56,24 +63,31 @@ def vector_from_data(data: Sequence[float], expected: int, what: str) -> np.ndar
     return vec
 
 
-def goal_from_pose(msg: PoseStamped, policy: GoalFromXY, frame_id: str, goal_dim: int) -> np.ndarray:
-    """Full goal vector from a target position (RViz "2D Goal Pose"): x, y into the goal template.
+def goal_from_pose(msg: PoseStamped, policy: PoseGoals, frame_id: str, goal_dim: int) -> np.ndarray:
+    """Full goal vector from a target pose, completed from the export's goal template.
 
-    An empty header frame is taken to be `frame_id` (what `ros2 topic pub` sends by default); any
-    other frame is refused because the node has no transform to bring it into `frame_id`.
+    Navigation (RViz "2D Goal Pose"): x, y into the template. Cube envs: the position (and the yaw of
+    the orientation) of the first cube. An empty header frame is taken to be `frame_id` (what `ros2
+    topic pub` sends by default); any other frame is refused because the node has no transform to
+    bring it into `frame_id`.
     """
     frame = msg.header.frame_id
     if frame and frame != frame_id:
         raise InvalidMessage(f"goal_pose is in frame '{frame}', expected '{frame_id}' (or empty)")
-    x, y = float(msg.pose.position.x), float(msg.pose.position.y)
-    if not (np.isfinite(x) and np.isfinite(y)) or max(abs(x), abs(y)) > MAX_ABS_VALUE:
-        raise InvalidMessage(f"goal_pose position ({x}, {y}) is not finite or beyond |x| <= {MAX_ABS_VALUE:.0e}: "
-                             "expected a finite x, y")
+    p, o = msg.pose.position, msg.pose.orientation
+    x, y, z = float(p.x), float(p.y), float(p.z)
+    values = np.array([x, y, z, o.w, o.x, o.y, o.z], dtype=np.float64)
+    if not np.isfinite(values).all() or np.abs(values).max() > MAX_ABS_VALUE:
+        raise InvalidMessage(f"goal_pose position ({x}, {y}, {z}) or orientation is not finite or beyond "
+                             f"|x| <= {MAX_ABS_VALUE:.0e}: expected a finite pose")
+    meta = policy.meta
+    if is_manipulation(meta.env_name):
+        return cube_goal(meta.goal_template, (x, y, z), float(quaternion_yaw(o.w, o.x, o.y, o.z)))
     try:
         goal = policy.goal_from_xy(x, y)
     except ValueError as exc:
         raise InvalidMessage(
-            f"goal_pose needs a navigation policy ({exc}); publish a full goal of {goal_dim} values "
+            f"goal_pose needs a navigation or cube policy ({exc}); publish a full goal of {goal_dim} values "
             "on the goal topic instead") from None
     return np.asarray(goal, dtype=np.float32)
 

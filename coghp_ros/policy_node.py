@@ -21,11 +21,13 @@ from geometry_msgs.msg import PoseStamped
 from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -50,11 +52,15 @@ CONTROL_MODES = ("event", "timer")
 DIAGNOSTICS_PERIOD = 1.0  # seconds, on a steady clock: reports go on while a simulation's clock is paused
 VISUALIZATION_PERIOD = 0.1  # markers at 10 Hz from the newest output, off the control path
 DEFAULT_QOS = 10
+_QOS_FIX = {QoSPolicyKind.RELIABILITY: "reliable", QoSPolicyKind.DURABILITY: "volatile or transient-local"}
+# Parameters settable at run time that the controller holds: parameter name -> Controller attribute.
+RUNTIME_SETTINGS = {"temperature": "temperature", "command_timeout": "command_timeout",
+                    "stop_action": "send_stop", "stop_repeat": "repeat_stop"}
 
 TOPICS = (
     ("sub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
-    ("sub", io.GOAL, "std_msgs/Float32MultiArray (transient-local)"),
-    ("sub", io.GOAL_POSE, "geometry_msgs/PoseStamped"),
+    ("sub", io.GOAL, "std_msgs/Float32MultiArray (volatile and transient-local)"),
+    ("sub", io.GOAL_POSE, "geometry_msgs/PoseStamped (volatile and transient-local)"),
     ("pub", io.ACTION, "std_msgs/Float32MultiArray"),
     ("pub", io.SUBGOALS, "std_msgs/Float32MultiArray"),
     ("pub", io.MARKERS, "visualization_msgs/MarkerArray"),
@@ -75,10 +81,11 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
         "event: one action per observation; timer: act at rate_hz on the newest observation",
         ParameterType.PARAMETER_STRING, constraints="one of: event, timer")),
     "rate_hz": (50.0, descriptor(
-        "timer mode: actions per second", ParameterType.PARAMETER_DOUBLE, float_range=(0.1, 1000.0))),
-    "observation_timeout": (0.5, descriptor(
-        "timer mode: seconds after which the newest observation is stale and no action is sent; 0 = never",
-        ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 3600.0))),
+        "timer mode: actions per second; both modes: how often command_timeout is checked and a repeated "
+        "stop action sent", ParameterType.PARAMETER_DOUBLE, float_range=(0.1, 1000.0))),
+    "command_timeout": (0.5, descriptor(
+        "both modes: seconds without a valid observation after which the node stops (one stop action); "
+        "0 = never", ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 3600.0))),
     "temperature": (0.0, descriptor(
         "action sampling temperature; 0 = deterministic (the Gaussian means)",
         ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 10.0))),
@@ -88,8 +95,12 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
         "frame of the subgoal markers and of goal_pose messages; not empty", ParameterType.PARAMETER_STRING,
         read_only=False)),
     "stop_action": (True, descriptor(
-        "safe stop: after acting, publish one zero action (clipped into the action bounds) on deactivate, "
-        "set_enabled false, reset and shutdown", ParameterType.PARAMETER_BOOL, read_only=False)),
+        "safe stop: whenever it stops acting after having acted (stale or rejected input, refused action, "
+        "internal error, deactivate, set_enabled false, reset, shutdown), publish one zero action (clipped "
+        "into the action bounds)", ParameterType.PARAMETER_BOOL, read_only=False)),
+    "stop_repeat": (False, descriptor(
+        "with stop_action: keep publishing the stop action at rate_hz while stopped (for drivers that need "
+        "a steady command stream); false: once, then silent", ParameterType.PARAMETER_BOOL, read_only=False)),
     "rerun_mode": ("off", descriptor(
         "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
         "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
@@ -99,9 +110,12 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
 }
 
 
-def _callback(method: Callable) -> Callable:
+def _callback(method: Callable | None = None, *, control: bool = True) -> Callable:
     """A subscription or timer callback that cannot end the process: a refused message is logged
-    (throttled); anything else is reported on /diagnostics as an error and the message dropped."""
+    (throttled); anything else is reported on /diagnostics as an error, the message dropped and, on
+    the `control` path, the robot stopped. Afterwards any stop action that became due is published."""
+    if method is None:
+        return functools.partial(_callback, control=control)
 
     @functools.wraps(method)
     def run(self: PolicyNode, *args) -> None:
@@ -110,7 +124,9 @@ def _callback(method: Callable) -> Callable:
         except InvalidMessage as exc:
             self.get_logger().warning(f"rejected: {exc}", throttle_duration_sec=1.0)
         except Exception as exc:  # noqa: BLE001 - see the docstring
-            self._callback_failed(method.__name__, exc)
+            self._callback_failed(method.__name__, exc, control)
+        finally:
+            self._send_stop()
 
     return run
 
@@ -145,10 +161,9 @@ class PolicyNode(LifecycleNode):
         self.config_error: str | None = None
         self._active = False
         self._finalized = False
-        self._moving = False  # an action went out since the last stop action
         self._frame_id = self._param("frame_id")
         self._inputs: list[Subscription] = []
-        self._act_timer: Timer | None = None
+        self._tick_timer: Timer | None = None
         self._action_pub = self._subgoal_pub = self._marker_pub = None
         self._recorder: NodeRecorder | None = None
         self._shown: tuple | None = None  # (observation, goal, output) for the markers, until published
@@ -219,15 +234,30 @@ class PolicyNode(LifecycleNode):
         return TransitionCallbackReturn.FAILURE
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._inputs = [
-            self.create_subscription(Float32MultiArray, io.OBSERVATION, self._on_observation, io.OBSERVATION_QOS),
-            self.create_subscription(Float32MultiArray, io.GOAL, self._on_goal, io.GOAL_QOS),
-            self.create_subscription(PoseStamped, io.GOAL_POSE, self._on_goal_pose, io.POSE_QOS),
-        ]
-        if not self.controller.event_mode:
-            self._act_timer = self.create_timer(1.0 / self._param("rate_hz"), self._on_timer)
+        self._inputs = [self._subscribe(Float32MultiArray, io.OBSERVATION, self._on_observation, io.OBSERVATION_QOS)]
+        # Goals from plain (volatile) and latched (transient-local) publishers alike.
+        for msg_type, topic, callback, qos in ((Float32MultiArray, io.GOAL, self._on_goal, io.GOAL_QOS),
+                                               (PoseStamped, io.GOAL_POSE, self._on_goal_pose, io.POSE_QOS)):
+            self._inputs += [self._subscribe(msg_type, topic, callback, q) for q in io.both_durabilities(qos)]
+        # Both modes: the stale-input watchdog (and in timer mode the action) runs at rate_hz.
+        self._tick_timer = self.create_timer(1.0 / self._param("rate_hz"), self._on_tick)
         self._active = True
         return super().on_activate(state)
+
+    def _subscribe(self, msg_type, topic: str, callback: Callable, qos: QoSProfile) -> Subscription:
+        """A subscription that reports a publisher it cannot match (e.g. best effort) on /diagnostics."""
+        def incompatible(event: QoSRequestedIncompatibleQoSInfo) -> None:
+            kind = QoSPolicyKind(event.last_policy_kind)
+            if kind == QoSPolicyKind.DURABILITY and qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+                return  # a volatile publisher: its volatile twin subscription takes it
+            note = (f"a publisher on {self.resolve_topic_name(topic)} has an incompatible QoS ({kind.name}): "
+                    f"publish it {_QOS_FIX.get(kind, 'with a compatible profile')}")
+            self.get_logger().warning(note, throttle_duration_sec=1.0)
+            if self.controller is not None:
+                self.controller.note_incompatible("observation" if topic == io.OBSERVATION else "goal", note)
+
+        events = SubscriptionEventCallbacks(incompatible_qos=incompatible)
+        return self.create_subscription(msg_type, topic, callback, qos, event_callbacks=events)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         # The goal goes with the activation: a re-activated node acts only on a goal sent (or latched)
@@ -263,15 +293,16 @@ class PolicyNode(LifecycleNode):
 
         policy = Policy.load(path, num_threads=self._param("num_threads"))
         return Controller(policy, event_mode=mode == "event", temperature=self._param("temperature"),
-                          observation_timeout=self._param("observation_timeout"))
+                          command_timeout=self._param("command_timeout"), send_stop=self._param("stop_action"),
+                          repeat_stop=self._param("stop_repeat"))
 
     def _drop_inputs(self) -> None:
         for sub in self._inputs:
             self.destroy_subscription(sub)
         self._inputs = []
-        if self._act_timer is not None:
-            self.destroy_timer(self._act_timer)
-            self._act_timer = None
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
 
     def _release(self) -> None:
         for pub in (self._action_pub, self._subgoal_pub, self._marker_pub):
@@ -285,18 +316,30 @@ class PolicyNode(LifecycleNode):
             self._recorder = None
 
     def _stop(self, why: str, forget: bool) -> None:
-        """The safe stop while active: one zero action if any action went out since the last stop,
-        markers cleared when the goal is forgotten."""
+        """A stop that a service or transition asks for, while active: through the controller's one stop
+        path (one zero action if any action went out since the last stop); markers cleared when the
+        goal is forgotten."""
         if not self._active or self.controller is None:
             return
-        if self._moving and self._param("stop_action"):
-            self._action_pub.publish(action_to_msg(self.controller.stop_action()))
-            self.get_logger().info(f"{why}: published the stop (zero) action")
-        self._moving = False
+        self.controller.halt(why)
+        self._send_stop()
         if forget:
             self.controller.reset()
             self._shown = None
             self._marker_pub.publish(clear_markers(self._frame_id, self.get_clock().now().to_msg()))
+
+    def _send_stop(self) -> None:
+        """Publish the stop action if one is due (the controller decides); log the first of a series."""
+        c = self.controller
+        if c is None or self._action_pub is None or not self._active:
+            return
+        first = not c.stopped
+        stop = c.take_stop()
+        if stop is None:
+            return
+        self._action_pub.publish(action_to_msg(stop))
+        if first:
+            self.get_logger().info(f"stopped ({c.stop_reason}): published the stop action")
 
     def stop_for_exit(self) -> None:
         """Stopped by a signal rather than a lifecycle shutdown: the same safe stop, once."""
@@ -329,15 +372,14 @@ class PolicyNode(LifecycleNode):
         self.controller.set_goal_pose(msg, self._frame_id)
 
     @_callback
-    def _on_timer(self) -> None:
-        out = self.controller.act_on_latest(self._now(), decode=self._watched())
+    def _on_tick(self) -> None:
+        out = self.controller.tick(self._now(), decode=self._watched())
         if out is not None:
             self._publish(out)
 
     def _publish(self, out: PolicyOutput) -> None:
         # The action first: it is what a robot waits for; the rest is for people watching.
         self._action_pub.publish(action_to_msg(out.action))
-        self._moving = True
         if out.subgoals is None:
             return
         c = self.controller
@@ -347,7 +389,7 @@ class PolicyNode(LifecycleNode):
         if self._recorder is not None:
             self._recorder.log(c.observation, c.goal, out.action, out.subgoals)
 
-    @_callback
+    @_callback(control=False)
     def _publish_markers(self) -> None:
         if self._shown is None or self._marker_pub is None or not self._marker_pub.get_subscription_count():
             return
@@ -357,12 +399,12 @@ class PolicyNode(LifecycleNode):
         self._marker_pub.publish(subgoal_markers(observation, out.subgoals, goal, meta.xy_indices, self._frame_id,
                                                  self.get_clock().now().to_msg(), env_name=meta.env_name))
 
-    def _callback_failed(self, where: str, exc: Exception) -> None:
+    def _callback_failed(self, where: str, exc: Exception, control: bool = False) -> None:
         reason = f"internal error in {where}: {type(exc).__name__}: {exc}; message dropped"
         self._callback_errors += 1
         self._last_callback_error = reason
         if self.controller is not None:
-            self.controller.record_failure(reason)
+            self.controller.record_failure(reason, stop=control)
         self.get_logger().error(reason, throttle_duration_sec=1.0)
 
     @_service
@@ -401,8 +443,8 @@ class PolicyNode(LifecycleNode):
         for p in params:
             if p.name == "frame_id":
                 self._frame_id = p.value
-            elif self.controller is not None and p.name in ("temperature", "observation_timeout"):
-                setattr(self.controller, p.name, p.value)
+            elif self.controller is not None and p.name in RUNTIME_SETTINGS:
+                setattr(self.controller, RUNTIME_SETTINGS[p.name], p.value)
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """The node's health now; closes the controller's report period."""
@@ -422,7 +464,7 @@ class PolicyNode(LifecycleNode):
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         return status
 
-    @_callback
+    @_callback(control=False)
     def _publish_diagnostics(self) -> None:
         msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -71,10 +71,28 @@ def chain_points(env_name: str, states) -> np.ndarray:
     return np.concatenate([s[:, :2], np.zeros((len(s), 1))], axis=1)
 
 
-def ant_yaw(states) -> np.ndarray:
-    """(N,) heading of the ant's torso in radians: where its x axis points in the floor plane (0 = +x).
-
-    Written so that it holds for an unnormalised quaternion (OGBench's reset noise leaves it so)."""
-    s = _rows(states)
-    w, x, y, z = s[:, 3], s[:, 4], s[:, 5], s[:, 6]
+def quaternion_yaw(w, x, y, z):
+    """Heading in radians of a rotation given as a quaternion: where its x axis points in the floor
+    plane (0 = +x). Holds for an unnormalised quaternion (OGBench's reset noise leaves the ant's so)."""
     return np.arctan2(2 * (w * z + x * y), w * w + x * x - y * y - z * z)
+
+
+def ant_yaw(states) -> np.ndarray:
+    """(N,) heading of the ant's torso in radians."""
+    s = _rows(states)
+    return quaternion_yaw(s[:, 3], s[:, 4], s[:, 5], s[:, 6])
+
+
+def cube_goal(template, position, yaw: float, cube: int = 0) -> np.ndarray:
+    """A full cube-env goal state: `template` (the export's goal state: arm pose and the other cubes)
+    with cube `cube` at world `position` (x, y, z in m) turned `yaw` radians about z, stored as the
+    env stores it: (p - CUBE_CENTER) * CUBE_SCALE, quaternion w, x, y, z, then cos and sin of the yaw.
+    A z below the table top plus half a cube is raised to it: a cube rests on the table."""
+    goal = np.array(template, dtype=np.float64)
+    base = PROPRIO_DIM + PER_CUBE * cube
+    p = np.array(position, dtype=np.float64)
+    p[2] = max(p[2], CUBE_HALF_SIZE)
+    goal[base:base + 3] = (p - CUBE_CENTER) * CUBE_SCALE
+    goal[base + 3:base + 7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    goal[base + 7:base + 9] = [np.cos(yaw), np.sin(yaw)]
+    return goal.astype(np.float32)

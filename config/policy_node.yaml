@@ -13,16 +13,20 @@
     # event: one action per observation; timer: act at rate_hz on the newest observation.
     control_mode: event
     rate_hz: 50.0
-    # Timer mode: no action once the newest observation is older than this (seconds; 0 = never).
-    observation_timeout: 0.5
+    # Both modes: once the newest valid observation is older than this (seconds), stop (one stop
+    # action, WARN on /diagnostics); 0 = never.
+    command_timeout: 0.5
     # 0 = deterministic (Gaussian means); can be changed at run time.
     temperature: 0.0
     num_threads: 1
     # Frame of the subgoal markers and of accepted goal_pose messages (a goal_pose with an empty
     # frame is taken to be in it); must not be empty.
     frame_id: map
-    # Safe stop: one zero action on deactivate, set_enabled false, reset and shutdown (after acting).
+    # Safe stop: one zero action whenever it stops acting after having acted (stale or rejected
+    # input, refused action, internal error, deactivate, set_enabled false, reset, shutdown).
     stop_action: true
+    # Keep publishing the stop action at rate_hz while stopped (false: once, then silent).
+    stop_repeat: false
     # Rerun logging of position, goal and subgoal chain: off | save | spawn | connect.
     rerun_mode: "off"
     # save: the .rrd file; connect: the viewer's gRPC URL (empty = the viewer's default).

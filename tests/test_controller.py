@@ -1,6 +1,7 @@
 """The controller behind policy_node, driven directly (no ROS), with a real exported policy."""
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -9,7 +10,7 @@ from geometry_msgs.msg import PoseStamped
 
 from coghp_core.runtime import Policy
 from coghp_ros.controller import ConfigurationError, Controller, RejectedAction
-from coghp_ros.diagnostics import NO_ACTION_YET, WAITING_FOR_GOAL, WAITING_FOR_OBSERVATION, Level
+from coghp_ros.diagnostics import NO_ACTION_YET, OVERLOAD_MIN_PERIOD, WAITING_FOR_GOAL, WAITING_FOR_OBSERVATION, Level
 from coghp_ros.messages import InvalidMessage
 
 # Small networks and H = 2 (two subgoals): the behaviour under test does not depend on their size.
@@ -71,7 +72,7 @@ def test_bad_observation_is_an_error_until_a_good_one(event):
     assert _values(report)["messages rejected since last report"] == "1"
     # Nothing new, but the newest observation is still the bad one.
     report = event.report(now=1.5)
-    assert report.level == Level.ERROR and "newest input rejected" in report.message
+    assert report.level == Level.ERROR and "newest observation rejected" in report.message
     assert event.observe(_obs(), now=2.0) is not None
     report = event.report(now=2.5)
     assert report.level == Level.OK
@@ -118,20 +119,157 @@ def test_goal_pose_uses_the_policy_goal_template(event, policy):
 
 
 def test_timer_mode_acts_on_the_newest_and_stops_when_stale(policy):
-    timer = Controller(policy, event_mode=False, observation_timeout=0.5)
+    timer = Controller(policy, event_mode=False, command_timeout=0.5)
     timer.set_goal(GOAL)
-    assert timer.act_on_latest(now=0.0) is None
+    assert timer.tick(now=0.0) is None
     assert timer.report(now=0.0).message == WAITING_FOR_OBSERVATION
     assert timer.observe(_obs(0), now=0.0) is None  # timer mode only stores it
     assert timer.observe(_obs(1), now=0.1) is None
-    out = timer.act_on_latest(now=0.4)
+    out = timer.tick(now=0.4)
     want = policy.act(np.array(_obs(1), np.float32), np.array(GOAL, np.float32)).action
     np.testing.assert_array_equal(out.action, want)
-    assert timer.act_on_latest(now=0.7) is None
+    assert timer.take_stop() is None  # acting: nothing to stop
+    assert timer.tick(now=0.7) is None
+    assert timer.take_stop().tolist() == [0.0, 0.0]  # stale: the stop action, once
+    assert timer.tick(now=0.8) is None and timer.take_stop() is None
     report = timer.report(now=0.7)
     assert report.level == Level.WARN and report.message == "observation stale: 0.60 s old, timeout 0.5 s"
-    timer.observation_timeout = 0.0  # never stale
-    assert timer.act_on_latest(now=100.0) is not None
+    assert _values(report)["stopped because"] == "observation stale: 0.60 s old, command_timeout 0.5 s"
+    assert _values(report)["stop actions published"] == "1"
+    timer.command_timeout = 0.0  # never stale
+    assert timer.tick(now=100.0) is not None
+    assert _values(timer.report(now=100.0))["stopped because"] == ""  # acting again
+
+
+def _acting(controller: Controller, now: float = 0.0) -> Controller:
+    controller.set_goal(GOAL)
+    assert controller.observe(_obs(), now=now) is not None
+    assert controller.take_stop() is None
+    return controller
+
+
+def test_event_mode_stops_once_on_stale_input(policy):
+    c = _acting(Controller(policy, event_mode=True, command_timeout=0.5))
+    assert c.tick(now=0.5) is None and c.take_stop() is None  # not older than the timeout yet
+    assert c.report(now=0.5).level == Level.OK
+    c.tick(now=0.51)
+    assert c.take_stop().tolist() == [0.0, 0.0]
+    for now in (0.6, 1.0, 5.0):  # silent afterwards
+        c.tick(now=now)
+        assert c.take_stop() is None
+    report = c.report(now=5.0)
+    assert (report.level, report.message) == (Level.WARN, "observation stale: 5.00 s old, timeout 0.5 s")
+    assert c.observe(_obs(1), now=5.1) is not None  # input again: acting again, and a later stall stops again
+    c.tick(now=5.7)
+    assert c.take_stop().tolist() == [0.0, 0.0] and c.stops == 2
+
+
+def test_repeat_stop_keeps_publishing_it_at_each_tick_until_acting_again(policy):
+    c = _acting(Controller(policy, event_mode=True, command_timeout=0.5, repeat_stop=True))
+    stops = []
+    for now in (1.0, 1.02, 1.04, 1.06):
+        c.tick(now=now)
+        stops.append(c.take_stop())
+    assert [s.tolist() for s in stops] == [[0.0, 0.0]] * 4
+    assert c.observe(_obs(), now=1.1) is not None
+    c.tick(now=1.12)
+    assert c.take_stop() is None
+
+
+@pytest.mark.parametrize("bad", [[float("nan"), 1.0], [1.0], [1e30, 0.0]])
+def test_a_rejected_observation_stops_once_and_says_why(policy, bad):
+    c = _acting(Controller(policy, event_mode=True))
+    with pytest.raises(InvalidMessage):
+        c.observe(bad, now=0.1)
+    assert c.take_stop().tolist() == [0.0, 0.0]
+    with pytest.raises(InvalidMessage):
+        c.observe(bad, now=0.2)
+    assert c.take_stop() is None  # one stop per stop, not per rejection
+    report = c.report(now=0.3)
+    assert report.level == Level.ERROR and report.message.startswith("observation has")
+    assert report.message.endswith("(2 message(s) rejected since last report; stopped)")
+    assert c.report(now=1.3).message.endswith("(newest observation rejected; stopped until a valid one)")
+
+
+def test_timer_mode_does_not_act_on_an_older_observation_after_a_rejected_one(policy):
+    timer = Controller(policy, event_mode=False, command_timeout=0.0)
+    timer.set_goal(GOAL)
+    timer.observe(_obs(), now=0.0)
+    assert timer.tick(now=0.02) is not None
+    with pytest.raises(InvalidMessage):
+        timer.observe([float("inf"), 0.0], now=0.03)
+    assert timer.tick(now=0.04) is None and timer.take_stop().tolist() == [0.0, 0.0]
+    assert timer.tick(now=0.06) is None and timer.take_stop() is None
+    timer.observe(_obs(1), now=0.07)
+    assert timer.tick(now=0.08) is not None
+
+
+def test_an_internal_error_on_the_control_path_stops_and_stays_error(policy):
+    c = _acting(Controller(policy, event_mode=True))
+    c.record_failure("internal error in _on_goal: KeyError: 'x'; message dropped", stop=False)
+    assert c.take_stop() is None  # off the control path (markers, diagnostics): no stop
+    c.record_failure("internal error in _on_observation: KeyError: 'x'; message dropped")
+    assert c.take_stop().tolist() == [0.0, 0.0]
+    c.report(now=0.5)
+    report = c.report(now=1.5)  # a period without the failure: still ERROR while stopped by it
+    assert (report.level, report.message) == (
+        Level.ERROR, "stopped: internal error in _on_observation: KeyError: 'x'; message dropped")
+
+
+def test_halt_stops_once_and_stop_action_false_publishes_none(policy):
+    c = _acting(Controller(policy, event_mode=True))
+    c.halt("disabled")
+    c.halt("reset")
+    assert c.take_stop().tolist() == [0.0, 0.0] and c.take_stop() is None
+    assert c.stop_reason == "disabled"  # the reason the stop went out for
+    quiet = _acting(Controller(policy, event_mode=True, send_stop=False))
+    quiet.halt("disabled")
+    assert quiet.take_stop() is None and quiet.stop_reason == "disabled"
+
+
+def test_a_rejected_goal_reports_acting_on_the_previous_goal(event):
+    event.set_goal(GOAL)
+    with pytest.raises(InvalidMessage):
+        event.set_goal([1.0, float("nan")])
+    assert event.observe(_obs(), now=0.0) is not None  # the previous goal acts
+    report = event.report(now=0.1)
+    assert report.level == Level.ERROR
+    assert report.message == ("goal has nan at index 1: expected 2 finite values "
+                              "(1 message(s) rejected since last report; acting on the previous goal)")
+    report = event.report(now=1.1)
+    assert (report.level, report.message) == (Level.WARN, "goal has nan at index 1: expected 2 finite values "
+                                              "(newest goal rejected; acting on the previous goal)")
+    event.set_goal(GOAL)
+    assert event.report(now=2.1).level == Level.OK
+
+
+def test_a_rejected_first_goal_is_an_error_until_a_valid_one(event):
+    with pytest.raises(InvalidMessage):
+        event.set_goal([1.0])
+    event.report(now=0.1)
+    report = event.report(now=1.1)
+    assert (report.level, report.message) == (
+        Level.ERROR, "goal has length 1, expected 2 (newest goal rejected; waiting for a valid one)")
+
+
+def test_answering_observations_back_to_back_is_an_overload_warning(policy):
+    class Slow:
+        meta = policy.meta
+
+        def act(self, *args, **kwargs):
+            time.sleep(0.005)
+            return policy.act(*args, **kwargs)
+
+    c = Controller(Slow(), event_mode=True)
+    c.set_goal(GOAL)
+    c.report(now=0.0)  # opens the period
+    for i in range(120):  # back to back for over half a second, as a flooded node answers its queue
+        c.observe(_obs(), now=0.001 * i)
+    report = c.report(now=0.12)
+    assert report.level == Level.WARN and report.message.startswith("overloaded: answering observations")
+    assert int(_values(report)["busy answering observations"].rstrip("%")) >= 90
+    time.sleep(OVERLOAD_MIN_PERIOD)  # a period with nothing to do
+    assert c.report(now=0.7).level == Level.OK
 
 
 def test_sampling_with_temperature_stays_in_bounds(policy):
@@ -163,7 +301,7 @@ def test_bad_policy_action_is_never_returned(policy, bad):
     assert _values(report)["actions published"] == "0"
     # No further input: the refused action still stands, so the next period is ERROR too (not OK).
     report = c.report(now=1.1)
-    assert report.level == Level.ERROR and "newest action rejected; none published since" in report.message
+    assert report.level == Level.ERROR and "newest action rejected; stopped, none published since" in report.message
     # A good action clears it.
     c.policy = policy
     assert c.observe(_obs(), now=1.2) is not None
@@ -175,7 +313,7 @@ def test_a_node_that_never_acted_is_not_ok(policy):
     timer.set_goal(GOAL)
     timer.observe(_obs(), now=0.0)  # goal and a fresh observation, but no action has gone out yet
     assert (timer.report(now=0.1).level, timer.report(now=0.1).message) == (Level.WARN, NO_ACTION_YET)
-    timer.act_on_latest(now=0.2)
+    timer.tick(now=0.2)
     assert timer.report(now=0.3).level == Level.OK
 
 
@@ -217,3 +355,53 @@ def test_stop_action_is_zero_moved_into_the_bounds(policy):
         meta = replace(policy.meta, action_low=[0.5, -1.0], action_high=[1.0, -0.25])
 
     assert Controller(Shifted(), event_mode=True).stop_action().tolist() == [0.5, -0.25]
+
+
+def _stamped(x: float, sec: int) -> PoseStamped:
+    pose = PoseStamped()
+    pose.header.frame_id, pose.header.stamp.sec = "map", sec
+    pose.pose.position.x, pose.pose.position.y = x, 1.0
+    return pose
+
+
+def test_an_older_stamped_goal_pose_does_not_replace_a_newer_one(event):
+    event.set_goal_pose(_stamped(5.0, sec=20), "map")
+    with pytest.raises(InvalidMessage, match=r"goal_pose stamped 10\.000 s is older than the goal in force "
+                                             r"\(stamped 20\.000 s\)"):
+        event.set_goal_pose(_stamped(7.0, sec=10), "map")
+    np.testing.assert_array_equal(event.goal, [5.0, 1.0])
+    event.set_goal_pose(_stamped(8.0, sec=20), "map")  # the same stamp (a latched copy, or the same time): taken
+    event.set_goal_pose(_stamped(9.0, sec=0), "map")  # unstamped: the newest
+    np.testing.assert_array_equal(event.goal, [9.0, 1.0])
+    with pytest.raises(InvalidMessage, match="older"):  # the stamp in force stays 20 s
+        event.set_goal_pose(_stamped(7.0, sec=19), "map")
+    event.set_goal(GOAL)  # a full goal carries no stamp: any pose after it counts
+    event.set_goal_pose(_stamped(6.0, sec=1), "map")
+    np.testing.assert_array_equal(event.goal, [6.0, 1.0])
+
+
+def test_non_finite_or_huge_subgoals_are_refused_but_the_action_goes_out(policy):
+    class BadDecoder:
+        meta = policy.meta
+
+        def __init__(self, value: float):
+            self.value = value
+
+        def act(self, *args, **kwargs):
+            out = policy.act(*args, **kwargs)
+            return replace(out, subgoals=np.full_like(out.subgoals, self.value))
+
+    for value, shown in ((float("nan"), "nan"), (1e30, "1e+30")):
+        c = Controller(BadDecoder(value), event_mode=True)
+        c.set_goal(GOAL)
+        out = c.observe(_obs(), now=0.0)
+        want = policy.act(np.array(_obs(), np.float32), np.array(GOAL, np.float32)).action
+        np.testing.assert_array_equal(out.action, want)
+        assert out.subgoals is None  # nothing downstream (topic, markers, recording) gets them
+        report = c.report(now=0.1)
+        assert report.level == Level.WARN and report.message == (
+            f"policy decoded a subgoal value {shown} (expected finite values within |x| <= 1e+06); "
+            "subgoals and markers not published (acting)")
+        assert _values(report)["subgoal chains refused"] == "1"
+        c.policy = policy
+        assert c.observe(_obs(), now=0.2).subgoals is not None and c.report(now=0.3).level == Level.OK

@@ -1,6 +1,8 @@
 """Input validation and message conversion (no ROS context needed)."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
@@ -10,6 +12,7 @@ from coghp_ros.messages import (
     MAX_ABS_VALUE, STATE_DIM_LABEL, InvalidMessage, action_to_msg, goal_from_pose, subgoals_from_msg,
     subgoals_to_msg, vector_from_data,
 )
+from coghp_ros.world import cube_positions
 
 
 def _data(values) -> object:
@@ -20,13 +23,26 @@ def _data(values) -> object:
 class _NavigationGoals:
     """Stands in for Policy.goal_from_xy: a 4-value template with x, y at indices 0, 1."""
 
+    meta = SimpleNamespace(env_name="pointmaze-medium-navigate-v0")
+
     def goal_from_xy(self, x: float, y: float) -> np.ndarray:
         return np.array([x, y, 0.5, -0.5], dtype=np.float32)
 
 
 class _NoPosition:
+    meta = SimpleNamespace(env_name="scene-play-v0")
+
     def goal_from_xy(self, x: float, y: float) -> np.ndarray:
         raise ValueError("this policy has no xy_indices")
+
+
+class _CubeGoals:
+    """A cube-single policy: 28-value template (19 arm values, then one cube's 9)."""
+
+    meta = SimpleNamespace(env_name="cube-single-noisy-v0", goal_template=tuple(np.linspace(-1.0, 1.0, 28)))
+
+    def goal_from_xy(self, x: float, y: float) -> np.ndarray:
+        raise AssertionError("a cube goal is not an x, y goal")
 
 
 def test_valid_vector_is_an_exact_float32_copy():
@@ -109,10 +125,23 @@ def test_goal_pose_in_another_frame_is_refused():
 
 @pytest.mark.parametrize("x", [float("nan"), float("inf"), 1e9])
 def test_goal_pose_with_bad_position_is_refused(x):
-    with pytest.raises(InvalidMessage, match=r"is not finite or beyond \|x\| <= 1e\+06: expected a finite x, y"):
+    with pytest.raises(InvalidMessage, match=r"is not finite or beyond \|x\| <= 1e\+06: expected a finite pose"):
         goal_from_pose(_pose(x, 0.0), _NavigationGoals(), "map", 4)
 
 
 def test_goal_pose_for_policy_without_position_points_to_goal_topic():
-    with pytest.raises(InvalidMessage, match="needs a navigation policy.*full goal of 9 values"):
+    with pytest.raises(InvalidMessage, match="needs a navigation or cube policy.*full goal of 9 values"):
         goal_from_pose(_pose(1.0, 2.0), _NoPosition(), "map", 9)
+
+
+def test_goal_pose_for_the_arm_places_the_cube_with_the_poses_yaw():
+    msg = _pose(0.5, -0.1)  # z = 3.0 in _pose: above the table, kept
+    yaw = -2.0
+    msg.pose.orientation.w, msg.pose.orientation.z = np.cos(yaw / 2), np.sin(yaw / 2)
+    goal = goal_from_pose(msg, _CubeGoals(), "map", 28)
+    np.testing.assert_allclose(cube_positions(goal)[0, 0], [0.5, -0.1, 3.0], atol=1e-6)
+    np.testing.assert_allclose(goal[19 + 7:], [np.cos(yaw), np.sin(yaw)], atol=1e-6)
+    np.testing.assert_array_equal(goal[:19], np.float32(_CubeGoals.meta.goal_template[:19]))  # the arm: template
+    msg.pose.orientation.x = float("nan")
+    with pytest.raises(InvalidMessage, match="orientation is not finite"):
+        goal_from_pose(msg, _CubeGoals(), "map", 28)

@@ -26,6 +26,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -50,6 +51,10 @@ def reference(tiny_policy_dir) -> Policy:
 
 @contextmanager
 def policy_node(env: dict[str, str], *params: str, ros_args: tuple[str, ...] = ()) -> Iterator[subprocess.Popen]:
+    """The node as its own process. The stale-input stop is off unless a test sets `command_timeout`:
+    on this loaded machine a pause between a test's messages could otherwise stop the node mid-test."""
+    if not any(p.startswith("command_timeout:=") for p in params):
+        params = (*params, "command_timeout:=0.0")
     args = [a for p in params for a in ("-p", p)]
     proc = subprocess.Popen([str(NODE), "--ros-args", *ros_args, *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
@@ -320,13 +325,16 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_di
             if i % 50 == 0:
                 client.obs_pub.publish(vec_msg([1.0] * 200_000))  # huge
                 sent_bad += 1
-            client.ping_obs(obs)
+            before = len(client.actions)  # nothing arrives without spinning: the burst's stop is still to come
+            client.obs_pub.publish(vec_msg(obs))
+            client.spin_until(lambda: len(client.actions) >= before + 2, "the burst's stop and the action")
         assert proc.poll() is None, "policy_node died"
         actions = np.array(client.actions)
-        assert len(actions) == len(good)  # every good observation answered, nothing else
         assert np.isfinite(actions).all() and (np.abs(actions) <= 1.0).all()
+        # Every good observation answered, and each burst of refused ones after an action stopped the
+        # robot with exactly one stop action: stop, a_0, stop, a_1, ...
         want = np.array([reference.act(o, GOAL).action for o in good])
-        np.testing.assert_array_equal(actions, want)
+        np.testing.assert_array_equal(actions, np.stack([v for a in want for v in (STOP, a)]))
 
         # The report covering the attack is an ERROR naming a problem and the expected length.
         client.spin_until(lambda: any(st.level == DiagnosticStatus.ERROR for st in client.status[first_status:]),
@@ -339,15 +347,88 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_di
         ok = client.wait_status(lambda st: st.level == DiagnosticStatus.OK, "OK after the attack")
         values = _values(ok)
         rejected = int(values["messages rejected"]) - int(baseline["messages rejected"])
-        assert sent_bad <= rejected <= sent_bad + 2 * 25  # refused goals can be superseded (depth 1) unseen
+        # Refused goals can be superseded (depth 1) unseen; a latched publisher's goals arrive on both goal
+        # subscriptions (volatile and transient-local), so each of its 25 can count twice, the 25 poses once.
+        assert sent_bad <= rejected <= sent_bad + 3 * 25
         for key in ("observations received", "actions published"):
             assert int(values[key]) - int(baseline[key]) == len(good)
 
 
+def _act_once(client: Client, obs: np.ndarray) -> None:
+    """Publish the goal and `obs` until an action comes back (the first ones may go out before discovery)."""
+    client.connected()
+    client.spin_until(lambda: (client.goal_pub.publish(vec_msg(GOAL)), client.obs_pub.publish(vec_msg(obs)),
+                               client.executor.spin_once(timeout_sec=0.05), bool(client.actions))[-1], "an action")
+
+
+def _stops_since_last_action(client: Client, want: np.ndarray) -> int:
+    """Stop actions after the newest policy action; every action before them must be `want`."""
+    actions = client.actions
+    last = max(i for i, a in enumerate(actions) if np.array_equal(a, want))
+    assert all(np.array_equal(a, want) or np.array_equal(a, STOP) for a in actions[:last])
+    assert all(np.array_equal(a, STOP) for a in actions[last + 1:]), actions[last + 1:]
+    return len(actions) - last - 1
+
+
+def _two_reports(client: Client) -> None:
+    """Two more status reports (over a second): long enough for a wrongly repeated stop at rate_hz to show."""
+    client.wait_status(lambda s: True, "a status")
+    client.wait_status(lambda s: True, "a second status")
+
+
+@pytest.mark.parametrize("mode", ["event", "timer"])
+def test_stale_input_stops_once_and_warns(ros_env, client, tiny_policy_dir, reference, mode):
+    obs = observations(1, seed=40)[0]
+    want = reference.act(obs, GOAL).action
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", f"control_mode:={mode}", "command_timeout:=0.3"):
+        _act_once(client, obs)
+        status = client.wait_status(lambda s: s.message.startswith("observation stale"), "a stale WARN")
+        assert status.level == DiagnosticStatus.WARN and status.message.endswith("timeout 0.3 s")
+        client.spin_until(lambda: _stops_since_last_action(client, want) >= 1, "the stop action")
+        _two_reports(client)
+        assert _stops_since_last_action(client, want) == 1
+        later = client.wait_status(lambda s: True, "a status")
+        assert _values(later)["stopped because"].startswith("observation stale")
+
+
+def test_stop_repeat_keeps_sending_the_stop_at_the_rate(ros_env, client, tiny_policy_dir, reference):
+    obs = observations(1, seed=41)[0]
+    want = reference.act(obs, GOAL).action
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "command_timeout:=0.3", "stop_repeat:=true",
+                     "rate_hz:=20.0"):
+        _act_once(client, obs)
+        client.spin_until(lambda: _stops_since_last_action(client, want) >= 5, "five stop actions")
+        status = client.wait_status(lambda s: int(_values(s)["stop actions published"]) >= 5, "the stops counted")
+        assert status.level == DiagnosticStatus.WARN and status.message.startswith("observation stale")
+        before = len(client.actions)
+        client.obs_pub.publish(vec_msg(obs))  # input again: it acts again
+        client.spin_until(lambda: any(np.array_equal(a, want) for a in client.actions[before:]), "acting again")
+
+
+def test_a_rejected_observation_stops_once_with_an_error(ros_env, client, tiny_policy_dir, reference):
+    obs = observations(1, seed=42)[0]
+    want = reference.act(obs, GOAL).action
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
+        _act_once(client, obs)
+        for bad, named in (([float("nan"), 1.0], "observation has nan at index 0"),
+                           ([1.0, 2.0, 3.0], "observation has length 3, expected 2"),
+                           ([1e30, 0.0], "observation has 1e+30 at index 0")):
+            before = len(client.actions)
+            client.obs_pub.publish(vec_msg(bad))
+            client.obs_pub.publish(vec_msg(bad))  # a second refusal: no second stop
+            error = client.wait_status(lambda s: named in s.message, f"an ERROR naming {named}")
+            assert error.level == DiagnosticStatus.ERROR and "stopped" in error.message
+            client.obs_pub.publish(vec_msg(obs))  # a good one acts again, after the stop (reliable: in order)
+            client.spin_until(lambda: any(np.array_equal(a, STOP) for a in client.actions[before:])
+                              and np.array_equal(client.actions[-1], want), "the stop and the next action")
+            # Actions for observations still in flight from before may lead; then one stop, then the action.
+            tail = [a.tolist() for a in client.actions[before:]]
+            assert tail[-2:] == [STOP.tolist(), want.tolist()] and tail[:-2] == [want.tolist()] * (len(tail) - 2)
+
+
 def test_timer_mode_repeats_the_newest_observation(ros_env, client, tiny_policy_dir, reference):
     obs = observations(1, seed=5)[0]
-    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "control_mode:=timer", "rate_hz:=50.0",
-                     "observation_timeout:=0.0"):
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "control_mode:=timer", "rate_hz:=50.0"):
         client.connected()
         client.goal_pub.publish(vec_msg(GOAL))
         client.spin_until(lambda: (client.goal_pub.publish(vec_msg(GOAL)), client.obs_pub.publish(vec_msg(obs)),
@@ -564,6 +645,29 @@ def test_a_late_node_gets_the_latched_goal_and_sigint_stops_safely(ros_env, clie
         assert "Traceback" not in proc.stdout.read()
 
 
+def test_plain_and_latched_goal_publishers_both_drive_the_node(ros_env, client, tiny_policy_dir, reference):
+    """A latched goal_pose sent before the node exists, then a plain rclpy publisher (default QoS, what
+    `ros2 topic pub` also offers): both reach it. A best-effort one cannot, and the status says so."""
+    obs = observations(1, seed=43)[0]
+    latched_pose = client.node.create_publisher(PoseStamped, "/coghp/goal_pose", GOAL_QOS)
+    latched_pose.publish(pose_msg(4.5, 17.25))
+    plain_goal = client.node.create_publisher(Float32MultiArray, "/coghp/goal", 10)
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
+        client.spin_until(lambda: (client.obs_pub.publish(vec_msg(obs)), client.executor.spin_once(timeout_sec=0.05),
+                                   bool(client.actions))[-1], "an action on the latched goal_pose")
+        np.testing.assert_array_equal(client.actions[-1], reference.act(obs, reference.goal_from_xy(4.5, 17.25)).action)
+        goal = np.array([3.0, 21.0], np.float32)
+        want = reference.act(obs, goal).action
+        client.spin_until(lambda: (plain_goal.publish(vec_msg(goal)), client.obs_pub.publish(vec_msg(obs)),
+                                   client.executor.spin_once(timeout_sec=0.05),
+                                   np.array_equal(client.actions[-1], want))[-1], "an action on the plain goal")
+        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        client.node.create_publisher(Float32MultiArray, "/coghp/goal", best_effort)
+        warn = client.wait_status(lambda s: "incompatible QoS" in s.message, "a WARN about the best-effort publisher")
+        assert warn.level == DiagnosticStatus.WARN
+        assert warn.message == ("a publisher on /coghp/goal has an incompatible QoS (RELIABILITY): publish it reliable")
+
+
 def test_diagnostics_go_on_with_use_sim_time_and_no_clock(ros_env, client, tiny_policy_dir):
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "use_sim_time:=true"):
         first = client.wait_status(lambda s: True, "a status without /clock")
@@ -702,6 +806,49 @@ def test_an_exception_in_a_callback_is_reported_and_the_message_dropped(node, ca
     assert _values(status)["callback errors"] == "1"
     err = capfd.readouterr().err
     assert "rejected: policy failed (ValueError" in err and "internal error in _on_observation" in err
+
+
+def test_a_refused_action_and_an_internal_error_each_stop_once(node):
+    """Driven through the node's callbacks, the outputs read on the wire by a listener."""
+    listener = rclpy.create_node("action_listener", context=node.context)
+    got: list[list[float]] = []
+    listener.create_subscription(Float32MultiArray, "/coghp/action", lambda m: got.append(list(m.data)), STREAM_QOS)
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(listener)
+
+    def received(count: int) -> list[list[float]]:
+        end = time.monotonic() + WAIT
+        while len(got) < count:
+            assert time.monotonic() < end, f"gave up waiting for {count} actions"
+            executor.spin_once(timeout_sec=0.05)
+        return got
+
+    try:
+        end = time.monotonic() + WAIT
+        while not node._action_pub.get_subscription_count():
+            assert time.monotonic() < end, "discovery"
+            executor.spin_once(timeout_sec=0.05)
+        obs, policy = Float32MultiArray(data=[1.0, 2.0]), node.controller.policy
+        node._on_goal(Float32MultiArray(data=[20.0, 20.0]))
+        node._on_observation(obs)
+        (action,) = received(1)
+        node.controller.policy = _Raising(policy.meta, ValueError("broken"))
+        node._on_observation(obs)
+        node._on_observation(obs)  # refused again: no second stop
+        status = node.diagnostic_status()
+        assert status.level == DiagnosticStatus.ERROR and "policy failed (ValueError: broken)" in status.message
+        node.controller.policy = policy
+        node._on_observation(obs)
+        assert received(3) == [action, STOP.tolist(), action]  # in order: one stop between the actions
+        node.controller.observe = lambda *a, **k: {}["boom"]  # an internal error on the control path
+        node._on_observation(obs)
+        status = node.diagnostic_status()
+        assert status.level == DiagnosticStatus.ERROR and "internal error in _on_observation" in status.message
+        assert received(4)[3] == STOP.tolist()
+        assert _values(node.diagnostic_status())["stopped because"].startswith("internal error in _on_observation")
+    finally:
+        executor.shutdown()
+        listener.destroy_node()
 
 
 def test_observation_queue_is_small(node):

@@ -7,8 +7,8 @@ import pytest
 from builtin_interfaces.msg import Time
 
 from coghp_ros.markers import CHAIN_NS, GRIPPER_NS, SUBGOAL_NS, subgoal_markers
-from coghp_ros.world import (ant_yaw, chain_points, cube_positions, cube_quaternions_xyzw, gripper_positions,
-                             num_cubes)
+from coghp_ros.world import (CUBE_HALF_SIZE, PER_CUBE, PROPRIO_DIM, ant_yaw, chain_points, cube_goal, cube_positions,
+                             cube_quaternions_xyzw, gripper_positions, num_cubes, quaternion_yaw)
 from sim_bridge.sim import Simulation
 
 
@@ -67,3 +67,20 @@ def test_arm_markers_sit_at_the_subgoals_cube_and_gripper(cube_states):
                            env_name="pointmaze-medium-navigate-v0")
     assert not [m for m in maze.markers if m.ns == GRIPPER_NS]
     assert xyz(maze.markers[0].pose.position) == [3.0, 4.0, 0.0] and maze.markers[0].scale.x == pytest.approx(0.6)
+
+
+def test_a_cube_goal_round_trips_through_the_layout(cube_states):
+    """goal_pose for the arm: the completed goal puts the cube where it was asked, turned as asked,
+    and keeps everything else of the template (the arm, the other cube)."""
+    sim, _, _ = cube_states
+    template = sim.goal.astype(np.float32)
+    yaw = 2.5
+    goal = cube_goal(template, (0.40, -0.12, 0.0), yaw)  # z 0: a cube rests on the table, at its half size
+    np.testing.assert_allclose(cube_positions(goal)[0, 0], [0.40, -0.12, CUBE_HALF_SIZE], atol=1e-6)
+    x, y, z, w = cube_quaternions_xyzw(goal)[0, 0]
+    assert quaternion_yaw(w, x, y, z) == pytest.approx(yaw, abs=1e-6) and (x, y) == (0.0, 0.0)
+    np.testing.assert_allclose(goal[PROPRIO_DIM + 7:PROPRIO_DIM + 9], [np.cos(yaw), np.sin(yaw)], atol=1e-6)
+    np.testing.assert_array_equal(goal[:PROPRIO_DIM], template[:PROPRIO_DIM])
+    np.testing.assert_array_equal(goal[PROPRIO_DIM + PER_CUBE:], template[PROPRIO_DIM + PER_CUBE:])
+    np.testing.assert_allclose(cube_positions(cube_goal(template, (0.3, 0.1, 0.1), 0.0))[0, 0], [0.3, 0.1, 0.1],
+                               atol=1e-6)  # above the table: as given
