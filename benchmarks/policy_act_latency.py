@@ -1,0 +1,126 @@
+"""Batch-1 action latency of the two runtime backends: torch `Policy.act` and onnxruntime `OnnxPolicy.act`.
+
+One thread each (torch.set_num_threads(1); onnxruntime intra_op_num_threads=1), fp32, the same
+observation/goal pairs, with the subgoal chain decoded (what policy_node does for a visualising
+subscriber). The backends run in alternating blocks of calls, so that a change in the machine's
+load during the run lands on both. Each policy's graph is exported to a temporary directory
+(`export_onnx` checks it against `Policy.act` first); the largest difference between the backends
+on the timed inputs is reported next to the timings.
+
+    .venv/bin/python benchmarks/policy_act_latency.py [--policy POLICY_DIR ...] [--out results.md]
+
+Target (issue 33, on a quiet machine, fastest backend): p99 <= 1 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import onnxruntime
+import torch
+
+from coghp_core.onnx_backend import OnnxPolicy, deviation, export_onnx, probe_inputs
+from coghp_core.runtime import Policy
+
+POLICIES = Path(__file__).resolve().parents[1] / "policies"
+
+
+def cpu_model() -> str:
+    """lscpu's model name, with the flags that decide which precision is fast on it."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
+    except (OSError, subprocess.SubprocessError):
+        return platform.processor() or "unknown CPU"
+    fields = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
+    flags = fields.get("Flags", "").split()
+    extras = [f for f in ("avx512f", "avx512_bf16", "amx_tile") if f in flags]
+    return f"{fields.get('Model name', 'unknown CPU').strip()} ({', '.join(extras) or 'no AVX-512'})"
+
+
+def load_average() -> str:
+    return " / ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def time_backends(backends: dict[str, object], pairs: list, samples: int, block: int, warmup: int
+                  ) -> dict[str, np.ndarray]:
+    """Per backend, `samples` call times in seconds, measured in alternating blocks of `block` calls."""
+    for policy in backends.values():
+        for i in range(warmup):
+            policy.act(*pairs[i % len(pairs)])
+    times: dict[str, list[float]] = {name: [] for name in backends}
+    clock = time.perf_counter
+    for start in range(0, samples, block):
+        for name, policy in backends.items():
+            act, out = policy.act, times[name]
+            for i in range(start, min(start + block, samples)):
+                obs, goal = pairs[i % len(pairs)]
+                t0 = clock()
+                act(obs, goal)
+                out.append(clock() - t0)
+    return {name: np.asarray(t) for name, t in times.items()}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--policy", action="append", metavar="POLICY_DIR",
+                   help="an exported CoGHP policy (repeatable; default: every policy in policies/)")
+    p.add_argument("--samples", type=int, default=3000, help="timed calls per backend and policy")
+    p.add_argument("--block", type=int, default=100, help="calls per block before switching backend")
+    p.add_argument("--warmup", type=int, default=300, help="untimed calls per backend first")
+    p.add_argument("--out", metavar="FILE", help="also write the report as Markdown here")
+    args = p.parse_args()
+    dirs = [Path(d) for d in args.policy] if args.policy else sorted(d for d in POLICIES.iterdir()
+                                                                     if (d / "policy.json").is_file())
+    before = load_average()
+    python = os.path.relpath(sys.executable) if Path(sys.executable).is_relative_to(Path.cwd()) else sys.executable
+    header = [f"Command: `{shlex.join([python, *sys.argv])}` "
+              f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
+              f"Machine: {cpu_model()}, {os.cpu_count()} cores, Linux {platform.release()}, "
+              f"Python {platform.python_version()}, torch {torch.__version__}, onnxruntime {onnxruntime.__version__}  ",
+              "Precision fp32 on both backends; batch 1; one thread each; subgoals decoded; "
+              f"{args.samples} calls per backend in alternating blocks of {args.block} "
+              f"after {args.warmup} warm-up calls.",
+              "", "| policy | backend | p50 | p99 | max | mean | max difference (action / subgoals, rel.) |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    print("\n".join(header), flush=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for d in dirs:
+            torch_policy = Policy.load(d, num_threads=1)
+            torch.set_num_threads(1)  # whatever Policy.load's thread policy chose
+            model = export_onnx(torch_policy, Path(tmp) / f"{d.name}.onnx")
+            backends = {"torch": torch_policy, "onnxruntime": OnnxPolicy.load(d, num_threads=1, model=model)}
+            pairs = probe_inputs(torch_policy.meta, 64, seed=7)
+            diffs = [deviation(torch_policy.act(o, g), backends["onnxruntime"].act(o, g)) for o, g in pairs]
+            diff = f"{max(x['action'] for x in diffs):.1e} / {max(x['subgoals'] for x in diffs):.1e}"
+            for name, t in time_backends(backends, pairs, args.samples, args.block, args.warmup).items():
+                ms = t * 1e3
+                row = (f"| {d.name} | {name} | {np.percentile(ms, 50):.3f} ms | {np.percentile(ms, 99):.3f} ms | "
+                       f"{ms.max():.3f} ms | {ms.mean():.3f} ms | {diff if name != 'torch' else 'reference'} |")
+                rows.append(row)
+                print(row, flush=True)
+            report(args.out, header, rows, before, done=d == dirs[-1])  # after each policy: a slow run keeps its rows
+    return 0
+
+
+def report(out: str | None, header: list[str], rows: list[str], before: str, done: bool) -> None:
+    footer = ["", f"Load average (1/5/15 min) {before} before, {load_average()} after"
+              f"{'' if done else ' the policies above (the run stopped there)'}: anything above ~0.5 on these "
+              "2 cores means other work shared them, and the p99 and max columns then measure that work."]
+    if done:
+        print("\n".join(footer))
+    if out:
+        Path(out).write_text("\n".join(["# Policy.act latency: torch and onnxruntime backends", "",
+                                         *header, *rows, *footer, ""]))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
