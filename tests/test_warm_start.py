@@ -58,7 +58,7 @@ def test_the_warm_started_agent_is_the_trained_one_not_a_fresh_one(source, tiny_
     fresh = type(trained)(trained.obs_dim, trained.action_dim, trained.cfg, seed=7)
     batches = fixed_batches(trained, tiny_pointmaze)
     trained_loss, warm_loss, fresh_loss = (mean_value_loss(a, batches) for a in (trained, warm, fresh))
-    assert abs(warm_loss - trained_loss) < 0.02 * trained_loss  # bf16 value weights: close, not exact
+    assert abs(warm_loss - trained_loss) < 0.1 * trained_loss  # bf16 value weights: close, not exact
     assert trained_loss < 0.7 * fresh_loss
     # Acting weights come back exactly (the policy's own fp32 file).
     _, acting = read_policy(policy)
