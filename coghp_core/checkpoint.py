@@ -122,16 +122,14 @@ def check_fields(payload: dict[str, Any], p: Path) -> None:
     def natural(value: Any) -> bool:
         return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
-    state = payload["state"]
     problems = [name for name, ok in (
         ("agent", isinstance(payload["agent"], str)), ("env_name", isinstance(payload["env_name"], str)),
-        ("config", isinstance(payload["config"], dict)), ("state", isinstance(state, dict)),
+        ("config", isinstance(payload["config"], dict)), ("state", isinstance(payload["state"], dict)),
         ("step", natural(payload["step"])), ("obs_dim", natural(payload["obs_dim"]) and payload["obs_dim"] > 0),
         ("action_dim", natural(payload["action_dim"]) and payload["action_dim"] > 0),
-        ("state.step", not isinstance(state, dict) or "step" not in state or state["step"] == payload["step"]),
     ) if not ok]
     if problems:
-        raise CheckpointError(f"{p} has a malformed {problems[0]} ({payload.get(problems[0], '...')!r:.40}): "
+        raise CheckpointError(f"{p} has a malformed {problems[0]} ({payload[problems[0]]!r:.40}): "
                               "it was edited or damaged; resume from another checkpoint or retrain")
 
 
@@ -144,7 +142,7 @@ def build_agent(payload: dict[str, Any], device: str = "cpu", with_optimizers: b
     agent = agent_cls(payload["obs_dim"], payload["action_dim"], cfg, device=device)
     try:
         agent.load_state_dict(payload["state"], with_optimizers=with_optimizers)
-    except (RuntimeError, KeyError, ValueError) as exc:
+    except (RuntimeError, KeyError, ValueError, TypeError) as exc:  # TypeError: e.g. a state's step edited to a list
         first = str(exc).strip().splitlines()[0][:200]
         raise CheckpointError(f"checkpoint weights do not match its config ({first}); "
                               "the file is inconsistent") from None
