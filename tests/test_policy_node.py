@@ -485,7 +485,7 @@ def _corrupt_json(tmp: Path) -> Path:
 
 
 @pytest.mark.parametrize("make, expected", [
-    (_missing, "is not an exported policy"),
+    (_missing, "does not exist"),
     (_corrupt_json, "is not valid JSON"),
     (lambda tmp: None, "policy_path is required"),
 ])
