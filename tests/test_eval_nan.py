@@ -39,6 +39,8 @@ def test_coghp_eval_of_a_nan_policy_exits_2_with_one_line(nan_policy, tmp_path, 
     out = tmp_path / "eval.json"
     assert main(["eval", str(nan_policy), "--episodes", "1", "--tasks", "1", "--threads", "1",
                  "--json", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("coghp eval: error: the policy's actions are not finite") and len(err.splitlines()) == 1
+    err = capsys.readouterr().err  # after the progress bar's own output on stderr
+    message = err[err.index("coghp eval: error: "):].strip()
+    assert message.startswith("coghp eval: error: the policy's actions are not finite (NaN or inf) at step 0 of "
+                              "task 1") and "\n" not in message and "Traceback" not in err
     assert not out.exists()  # no 0.0 % result written
