@@ -43,6 +43,33 @@ def check_xy_indices(meta: PolicyMeta) -> None:
                                  "(the goal's x and y); re-export the policy with: coghp export RUN --out DIR")
 
 
+def action_limits(meta: PolicyMeta, low: Sequence[float] | None,
+                  high: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The published action's limits: the export's bounds, tightened per channel by `low` / `high`
+    (None or empty: the export's). Wider limits are refused: the bounds are what the policy was
+    trained and checked within, so a parameter may only narrow them."""
+    bounds = np.asarray(meta.action_low, np.float32), np.asarray(meta.action_high, np.float32)
+    span = f"{bounds[0].tolist()}..{bounds[1].tolist()}"
+    limits = []
+    for name, given, bound, inward in (("action_low", low, bounds[0], 1.0), ("action_high", high, bounds[1], -1.0)):
+        if not given:
+            limits.append(bound)
+            continue
+        value = np.asarray(given, np.float32)
+        if value.shape != bound.shape:
+            raise ConfigurationError(f"{name} has {value.size} values, expected {bound.size} (one per action "
+                                     f"channel) or none for the policy's bounds {span}")
+        if not (inward * (value - bound) >= 0).all():  # also refuses NaN
+            raise ConfigurationError(f"{name} {list(given)} is wider than the policy's action bounds {span}: "
+                                     f"limits may only tighten them; give values within the bounds or leave "
+                                     f"{name} empty")
+        limits.append(value)
+    if (limits[0] > limits[1]).any():
+        raise ConfigurationError(f"action_low {limits[0].tolist()} is above action_high {limits[1].tolist()} "
+                                 "in some channel: give action_low <= action_high")
+    return limits[0], limits[1]
+
+
 class Controller:
     """Holds the policy, the goal, the latest observation, the enabled flag and the stop state.
 
@@ -54,11 +81,17 @@ class Controller:
     The fail-safe: every reason to stop acting goes through `halt`, which makes the stop action
     due once if an action went out since the last stop; the node publishes what `take_stop` returns
     after each callback. With `repeat_stop`, `tick` makes it due again at every call while stopped.
+
+    Every action that passes the checks goes out multiplied by `action_scale` and clipped into
+    `action_limits(meta, action_low, action_high)`; the stop action lies within those limits too.
     """
 
     def __init__(self, policy: Policy, *, event_mode: bool, temperature: float = 0.0,
-                 command_timeout: float = 0.0, send_stop: bool = True, repeat_stop: bool = False) -> None:
+                 command_timeout: float = 0.0, send_stop: bool = True, repeat_stop: bool = False,
+                 action_scale: float = 1.0, action_low: Sequence[float] | None = None,
+                 action_high: Sequence[float] | None = None) -> None:
         check_xy_indices(policy.meta)
+        self.limit_low, self.limit_high = action_limits(policy.meta, action_low, action_high)
         self.policy = policy
         self.meta = policy.meta
         self.event_mode = event_mode
@@ -66,6 +99,7 @@ class Controller:
         self.command_timeout = command_timeout
         self.send_stop = send_stop
         self.repeat_stop = repeat_stop
+        self.action_scale = action_scale
         self.enabled = True
         self.goal: np.ndarray | None = None
         self.observation: np.ndarray | None = None
@@ -149,8 +183,8 @@ class Controller:
         return out
 
     def stop_action(self) -> np.ndarray:
-        """The safe stop: the zero action (moved into the bounds where zero lies outside them)."""
-        return np.clip(np.zeros_like(self._low), self._low, self._high)
+        """The safe stop: the zero action (moved into the limits where zero lies outside them)."""
+        return np.clip(np.zeros_like(self._low), self.limit_low, self.limit_high)
 
     def halt(self, reason: str, level: Level = Level.WARN) -> None:
         """The one stop path: stop acting because of `reason`. If an action went out since the last stop,
@@ -270,6 +304,7 @@ class Controller:
                 or (action < self._low).any() or (action > self._high).any()):
             self._refuse_action(f"policy produced an invalid action {action.tolist()} "
                                 f"(expected {self._low.size} finite values within bounds); not published")
+        out = replace(out, action=np.clip(action * np.float32(self.action_scale), self.limit_low, self.limit_high))
         self._action_failure = None
         if out.subgoals is not None:  # what people see (topic, markers, recording) must not be garbage either
             bad = ~np.isfinite(out.subgoals) | (np.abs(out.subgoals) > MAX_ABS_VALUE)

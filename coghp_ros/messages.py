@@ -10,8 +10,10 @@ import array
 from typing import TYPE_CHECKING, Protocol, Sequence
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
-from std_msgs.msg import Float32MultiArray, MultiArrayDimension
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, Float64MultiArray, MultiArrayDimension
 
 from coghp_ros.world import cube_goal, is_manipulation, quaternion_yaw
 
@@ -111,6 +113,24 @@ def vector_to_msg(values: np.ndarray, label: str) -> Float32MultiArray:
 def action_to_msg(action: np.ndarray) -> Float32MultiArray:
     """A 1-D action as Float32MultiArray with one labelled dimension."""
     return vector_to_msg(action, ACTION_DIM_LABEL)
+
+
+def action_to_command(action: np.ndarray) -> Float64MultiArray:
+    """The action as a ros2_control forward_command_controller takes it (float64, one labelled dimension)."""
+    n = int(action.shape[0])
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=ACTION_DIM_LABEL, size=n, stride=n)]
+    msg.data = array.array("d", np.asarray(action, dtype=np.float64).tobytes())
+    return msg
+
+
+def action_to_joint_state(action: np.ndarray, names: Sequence[str], field: str, stamp: Time) -> JointState:
+    """The action as a stamped JointState: `names[i]` for channel i, the values in `field` (`velocity` or
+    `effort`, see `world.action_channels`); the other fields empty, as the message allows."""
+    msg = JointState(name=list(names))
+    msg.header.stamp = stamp
+    setattr(msg, field, array.array("d", np.asarray(action, dtype=np.float64).tobytes()))
+    return msg
 
 
 def subgoals_to_msg(subgoals: np.ndarray) -> Float32MultiArray:

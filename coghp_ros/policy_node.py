@@ -31,7 +31,8 @@ from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
-from std_msgs.msg import Float32MultiArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -39,12 +40,16 @@ from coghp_core.errors import CoGHPError
 from coghp_ros import interfaces as io
 from coghp_ros.controller import ConfigurationError, Controller
 from coghp_ros.markers import clear_markers, subgoal_markers
-from coghp_ros.messages import InvalidMessage, action_to_msg, subgoals_to_msg
+from coghp_ros.messages import (InvalidMessage, action_to_command, action_to_joint_state, action_to_msg,
+                                subgoals_to_msg)
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
 from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
+from coghp_ros.world import action_channels
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from coghp_core.runtime import PolicyOutput
 
 NODE_NAME = "policy_node"
@@ -55,13 +60,15 @@ DEFAULT_QOS = 10
 _QOS_FIX = {QoSPolicyKind.RELIABILITY: "reliable", QoSPolicyKind.DURABILITY: "volatile or transient-local"}
 # Parameters settable at run time that the controller holds: parameter name -> Controller attribute.
 RUNTIME_SETTINGS = {"temperature": "temperature", "command_timeout": "command_timeout",
-                    "stop_action": "send_stop", "stop_repeat": "repeat_stop"}
+                    "stop_action": "send_stop", "stop_repeat": "repeat_stop", "action_scale": "action_scale"}
 
 TOPICS = (
     ("sub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
     ("sub", io.GOAL, "std_msgs/Float32MultiArray (volatile and transient-local)"),
     ("sub", io.GOAL_POSE, "geometry_msgs/PoseStamped (volatile and transient-local)"),
     ("pub", io.ACTION, "std_msgs/Float32MultiArray"),
+    ("pub", io.ACTION_JOINT_STATE, "sensor_msgs/JointState (the action, named and stamped)"),
+    ("pub", io.ACTION_COMMAND, "std_msgs/Float64MultiArray (the action, for forward_command_controller)"),
     ("pub", io.SUBGOALS, "std_msgs/Float32MultiArray"),
     ("pub", io.MARKERS, "visualization_msgs/MarkerArray"),
     ("pub", io.DIAGNOSTICS, "diagnostic_msgs/DiagnosticArray"),
@@ -97,10 +104,19 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "stop_action": (True, descriptor(
         "safe stop: whenever it stops acting after having acted (stale or rejected input, refused action, "
         "internal error, deactivate, set_enabled false, reset, shutdown), publish one zero action (clipped "
-        "into the action bounds)", ParameterType.PARAMETER_BOOL, read_only=False)),
+        "into action_low..action_high)", ParameterType.PARAMETER_BOOL, read_only=False)),
     "stop_repeat": (False, descriptor(
         "with stop_action: keep publishing the stop action at rate_hz while stopped (for drivers that need "
         "a steady command stream); false: once, then silent", ParameterType.PARAMETER_BOOL, read_only=False)),
+    "action_scale": (1.0, descriptor(
+        "every action is multiplied by this, then clipped into action_low..action_high",
+        ParameterType.PARAMETER_DOUBLE, read_only=False, float_range=(0.0, 1.0))),
+    "action_low": ([], descriptor(
+        "per-channel lower limit of the published action, at or above the export's bounds (wider refuses "
+        "configure); empty = the export's", ParameterType.PARAMETER_DOUBLE_ARRAY)),
+    "action_high": ([], descriptor(
+        "per-channel upper limit of the published action, at or below the export's bounds (wider refuses "
+        "configure); empty = the export's", ParameterType.PARAMETER_DOUBLE_ARRAY)),
     "rerun_mode": ("off", descriptor(
         "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
         "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
@@ -150,7 +166,8 @@ class PolicyNode(LifecycleNode):
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
+            # An empty list gives rclpy no element type to infer: declare it typed and unset instead.
+            self.declare_parameter(name, default if default != [] else Parameter.Type(desc.type), desc)
         unknown = unknown_overrides(self, PARAMETERS)
         if unknown:
             self.get_logger().warning(f"ignoring unknown parameter(s) {', '.join(unknown)}: "
@@ -164,7 +181,8 @@ class PolicyNode(LifecycleNode):
         self._frame_id = self._param("frame_id")
         self._inputs: list[Subscription] = []
         self._tick_timer: Timer | None = None
-        self._action_pub = self._subgoal_pub = self._marker_pub = None
+        self._action_pub = self._command_pub = self._joint_pub = self._subgoal_pub = self._marker_pub = None
+        self._channels: tuple[str, tuple[str, ...]] = ("effort", ())  # JointState field and names of the action
         self._recorder: NodeRecorder | None = None
         self._shown: tuple | None = None  # (observation, goal, output) for the markers, until published
         self._callback_errors = 0
@@ -178,7 +196,7 @@ class PolicyNode(LifecycleNode):
         self._guard_change_state()
 
     def _param(self, name: str):
-        return self.get_parameter(name).value
+        return self.get_parameter_or(name).value  # None for an unset array (declared typed, without a value)
 
     def _guard_change_state(self) -> None:
         """Refuse a ChangeState request for a transition that the current state does not have.
@@ -220,6 +238,9 @@ class PolicyNode(LifecycleNode):
             return self._configure_failed(f"cannot load policy: {type(exc).__name__}: {exc}")
         self.controller, self.config_error = controller, None
         self._action_pub = self.create_lifecycle_publisher(Float32MultiArray, io.ACTION, io.STREAM_QOS)
+        self._command_pub = self.create_lifecycle_publisher(Float64MultiArray, io.ACTION_COMMAND, io.STREAM_QOS)
+        self._joint_pub = self.create_lifecycle_publisher(JointState, io.ACTION_JOINT_STATE, io.STREAM_QOS)
+        self._channels = action_channels(controller.meta.env_name, controller.meta.action_dim)
         self._subgoal_pub = self.create_lifecycle_publisher(Float32MultiArray, io.SUBGOALS, io.STREAM_QOS)
         self._marker_pub = self.create_lifecycle_publisher(MarkerArray, io.MARKERS, DEFAULT_QOS)
         m = self.controller.meta
@@ -294,7 +315,8 @@ class PolicyNode(LifecycleNode):
         policy = Policy.load(path, num_threads=self._param("num_threads"))
         return Controller(policy, event_mode=mode == "event", temperature=self._param("temperature"),
                           command_timeout=self._param("command_timeout"), send_stop=self._param("stop_action"),
-                          repeat_stop=self._param("stop_repeat"))
+                          repeat_stop=self._param("stop_repeat"), action_scale=self._param("action_scale"),
+                          action_low=self._param("action_low"), action_high=self._param("action_high"))
 
     def _drop_inputs(self) -> None:
         for sub in self._inputs:
@@ -305,10 +327,10 @@ class PolicyNode(LifecycleNode):
             self._tick_timer = None
 
     def _release(self) -> None:
-        for pub in (self._action_pub, self._subgoal_pub, self._marker_pub):
+        for pub in (self._action_pub, self._command_pub, self._joint_pub, self._subgoal_pub, self._marker_pub):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
-        self._action_pub = self._subgoal_pub = self._marker_pub = None
+        self._action_pub = self._command_pub = self._joint_pub = self._subgoal_pub = self._marker_pub = None
         self.controller = None
         self._shown = None
         if self._recorder is not None:
@@ -337,7 +359,7 @@ class PolicyNode(LifecycleNode):
         stop = c.take_stop()
         if stop is None:
             return
-        self._action_pub.publish(action_to_msg(stop))
+        self._publish_action(stop)
         if first:
             self.get_logger().info(f"stopped ({c.stop_reason}): published the stop action")
 
@@ -377,9 +399,19 @@ class PolicyNode(LifecycleNode):
         if out is not None:
             self._publish(out)
 
+    def _publish_action(self, action: np.ndarray) -> None:
+        """One action (or the stop) on every action topic. The observation (a Float32MultiArray) carries no
+        stamp, so the JointState is stamped with the node's clock now (sim time with use_sim_time)."""
+        self._action_pub.publish(action_to_msg(action))
+        if self._command_pub.get_subscription_count():  # the extra messages cost nothing while nobody listens
+            self._command_pub.publish(action_to_command(action))
+        if self._joint_pub.get_subscription_count():
+            field, names = self._channels
+            self._joint_pub.publish(action_to_joint_state(action, names, field, self.get_clock().now().to_msg()))
+
     def _publish(self, out: PolicyOutput) -> None:
         # The action first: it is what a robot waits for; the rest is for people watching.
-        self._action_pub.publish(action_to_msg(out.action))
+        self._publish_action(out.action)
         if out.subgoals is None:
             return
         c = self.controller

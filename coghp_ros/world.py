@@ -8,6 +8,10 @@ Layouts (read off OGBench's own observation code):
 - cube envs (manipspace, UR5e): 6 joint angles, 6 joint velocities, the effector position, cos/sin
   of its yaw, gripper opening and contact (19 values), then per cube 9 values: position, quaternion
   (w, x, y, z), cos/sin of its yaw. Positions are stored as (p - CUBE_CENTER) * CUBE_SCALE.
+
+Action channels (`action_channels`, read off OGBench's step code and MJCF): pointmaze adds 0.2 × the
+action to the ball's x, y each step (a velocity); the ant's 8 motors are torques in its actuator order;
+manipspace (cube, scene, puzzle) moves the effector by x, y, z, yaw and the gripper opening per step.
 """
 from __future__ import annotations
 
@@ -21,6 +25,24 @@ EFFECTOR_POS = slice(12, 15)
 PROPRIO_DIM = 19
 PER_CUBE = 9
 CUBE_HALF_SIZE = 0.02  # OGBench's cubes are 4 cm on a side
+
+
+# domain -> (the sensor_msgs/JointState field the action fills, one name per channel)
+ACTION_CHANNELS = {
+    "pointmaze": ("velocity", ("vx", "vy")),
+    "antmaze": ("effort", ("hip_4", "ankle_4", "hip_1", "ankle_1", "hip_2", "ankle_2", "hip_3", "ankle_3")),
+    **dict.fromkeys(("cube", "scene", "puzzle"), (
+        "velocity", ("effector_x", "effector_y", "effector_z", "effector_yaw", "gripper_opening"))),
+}
+
+
+def action_channels(env_name: str, action_dim: int) -> tuple[str, tuple[str, ...]]:
+    """(JointState field, channel names) of an env's action; `effort` and `action_0`... where the env's
+    layout is not known here or has another length."""
+    field, names = ACTION_CHANNELS.get(parse_env_name(env_name).domain, ("effort", ()))
+    if len(names) != action_dim:
+        return "effort", tuple(f"action_{i}" for i in range(action_dim))
+    return field, names
 
 
 def is_manipulation(env_name: str) -> bool:

@@ -27,6 +27,12 @@
     stop_action: true
     # Keep publishing the stop action at rate_hz while stopped (false: once, then silent).
     stop_repeat: false
+    # Every published action (all three action topics) is multiplied by action_scale (0..1, settable at
+    # run time), then clipped into action_low..action_high: one value per action channel, each within the
+    # export's bounds (wider limits refuse configure); empty = the export's bounds. E.g. [-0.5, -0.5].
+    action_scale: 1.0
+    action_low: []
+    action_high: []
     # Rerun logging of position, goal and subgoal chain: off | save | spawn | connect.
     rerun_mode: "off"
     # save: the .rrd file; connect: the viewer's gRPC URL (empty = the viewer's default).

@@ -1,6 +1,7 @@
 """The controller behind policy_node, driven directly (no ROS), with a real exported policy."""
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import replace
 
@@ -405,3 +406,19 @@ def test_non_finite_or_huge_subgoals_are_refused_but_the_action_goes_out(policy)
         assert _values(report)["subgoal chains refused"] == "1"
         c.policy = policy
         assert c.observe(_obs(), now=0.2).subgoals is not None and c.report(now=0.3).level == Level.OK
+
+
+@pytest.mark.parametrize("low, high, named", [
+    ([-0.5], None, "action_low has 1 values, expected 2 (one per action channel) or none"),
+    ([float("nan"), -1.0], None, "action_low [nan, -1.0] is wider than the policy's action bounds"),
+    ([0.5, -1.0], [0.25, 1.0], "action_low [0.5, -1.0] is above action_high [0.25, 1.0] in some channel"),
+])
+def test_action_limits_that_are_not_a_tightening_are_refused(policy, low, high, named):
+    with pytest.raises(ConfigurationError, match=re.escape(named)):
+        Controller(policy, event_mode=True, action_low=low, action_high=high)
+
+
+def test_the_stop_action_lies_within_the_tightened_limits(policy):
+    c = _acting(Controller(policy, event_mode=True, action_low=[0.25, -1.0], action_high=[0.5, 0.0]))
+    c.halt("test")
+    np.testing.assert_array_equal(c.take_stop(), [0.25, 0.0])

@@ -18,6 +18,7 @@ from typing import Callable, Iterator
 import numpy as np
 import pytest
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from lifecycle_msgs.msg import Transition
@@ -27,7 +28,9 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float32MultiArray
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -354,16 +357,35 @@ def test_hostile_input_never_yields_a_bad_action(ros_env, client, tiny_policy_di
             assert int(values[key]) - int(baseline[key]) == len(good)
 
 
-def _act_once(client: Client, obs: np.ndarray) -> None:
-    """Publish the goal and `obs` until an action comes back (the first ones may go out before discovery)."""
+def _act_once(client: Client, obs: np.ndarray, *also: list) -> None:
+    """Publish the goal and `obs` until an action comes back, on each list of `also` too (the first ones
+    may go out before discovery)."""
     client.connected()
     client.spin_until(lambda: (client.goal_pub.publish(vec_msg(GOAL)), client.obs_pub.publish(vec_msg(obs)),
-                               client.executor.spin_once(timeout_sec=0.05), bool(client.actions))[-1], "an action")
+                               client.executor.spin_once(timeout_sec=0.05),
+                               bool(client.actions) and all(also))[-1], "an action")
 
 
-def _stops_since_last_action(client: Client, want: np.ndarray) -> int:
+class StandardActions:
+    """The action topics beside coghp/action, recorded: commands (Float64MultiArray) and JointStates."""
+
+    def __init__(self, client: Client, ns: str = "") -> None:
+        self.commands: list[np.ndarray] = []
+        self.joints: list[JointState] = []
+        client.subs += [  # `connected()` waits for these too
+            client.node.create_subscription(Float64MultiArray, f"{ns}/coghp/action_command",
+                                            lambda m: self.commands.append(np.asarray(m.data)), STREAM_QOS),
+            client.node.create_subscription(JointState, f"{ns}/coghp/action_joint_state", self.joints.append,
+                                            STREAM_QOS),
+        ]
+
+    def joint_values(self) -> list[np.ndarray]:
+        """pointmaze's action is a velocity: what each JointState carries in `velocity`."""
+        return [np.asarray(j.velocity) for j in self.joints]
+
+
+def _stops_since_last_action(actions: list[np.ndarray], want: np.ndarray) -> int:
     """Stop actions after the newest policy action; every action before them must be `want`."""
-    actions = client.actions
     last = max(i for i, a in enumerate(actions) if np.array_equal(a, want))
     assert all(np.array_equal(a, want) or np.array_equal(a, STOP) for a in actions[:last])
     assert all(np.array_equal(a, STOP) for a in actions[last + 1:]), actions[last + 1:]
@@ -380,13 +402,18 @@ def _two_reports(client: Client) -> None:
 def test_stale_input_stops_once_and_warns(ros_env, client, tiny_policy_dir, reference, mode):
     obs = observations(1, seed=40)[0]
     want = reference.act(obs, GOAL).action
+    standard = StandardActions(client)
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", f"control_mode:={mode}", "command_timeout:=0.3"):
-        _act_once(client, obs)
+        _act_once(client, obs, standard.commands, standard.joints)
         status = client.wait_status(lambda s: s.message.startswith("observation stale"), "a stale WARN")
         assert status.level == DiagnosticStatus.WARN and status.message.endswith("timeout 0.3 s")
-        client.spin_until(lambda: _stops_since_last_action(client, want) >= 1, "the stop action")
+        def stops() -> list[int]:
+            return [_stops_since_last_action(t, want) for t in (client.actions, standard.commands,
+                                                                 standard.joint_values())]
+
+        client.spin_until(lambda: min(stops()) >= 1, "the stop actions")
         _two_reports(client)
-        assert _stops_since_last_action(client, want) == 1
+        assert stops() == [1, 1, 1]  # one zero on each action topic
         later = client.wait_status(lambda s: True, "a status")
         assert _values(later)["stopped because"].startswith("observation stale")
 
@@ -397,7 +424,7 @@ def test_stop_repeat_keeps_sending_the_stop_at_the_rate(ros_env, client, tiny_po
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "command_timeout:=0.3", "stop_repeat:=true",
                      "rate_hz:=20.0"):
         _act_once(client, obs)
-        client.spin_until(lambda: _stops_since_last_action(client, want) >= 5, "five stop actions")
+        client.spin_until(lambda: _stops_since_last_action(client.actions, want) >= 5, "five stop actions")
         status = client.wait_status(lambda s: int(_values(s)["stop actions published"]) >= 5, "the stops counted")
         assert status.level == DiagnosticStatus.WARN and status.message.startswith("observation stale")
         before = len(client.actions)
@@ -424,6 +451,56 @@ def test_a_rejected_observation_stops_once_with_an_error(ros_env, client, tiny_p
             # Actions for observations still in flight from before may lead; then one stop, then the action.
             tail = [a.tolist() for a in client.actions[before:]]
             assert tail[-2:] == [STOP.tolist(), want.tolist()] and tail[:-2] == [want.tolist()] * (len(tail) - 2)
+
+
+def test_every_action_topic_carries_the_action_named_and_stamped(ros_env, client, tiny_policy_dir, reference):
+    """coghp/action, action_command and action_joint_state carry the same values; the JointState names the
+    channels and is stamped with the node's clock: with use_sim_time the one time /clock has given."""
+    standard = StandardActions(client)
+    clock_pub = client.node.create_publisher(Clock, "/clock", 10)
+    now = Time(sec=1234, nanosec=567_000_000)
+    obs_list = observations(5, seed=50)
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "use_sim_time:=true"):
+        client.connected()
+        client.spin_until(lambda: (clock_pub.publish(Clock(clock=now)), client.goal_pub.publish(vec_msg(GOAL)),
+                                   client.obs_pub.publish(vec_msg(obs_list[0] + 1.0)),
+                                   client.executor.spin_once(timeout_sec=0.05),
+                                   any(j.header.stamp == now for j in standard.joints))[-1],
+                          "an action stamped on the sim clock")
+        for obs in obs_list:
+            want = reference.act(obs, GOAL).action
+            client.obs_pub.publish(vec_msg(obs))
+            client.spin_until(lambda: all(t and np.array_equal(t[-1], want) for t in (
+                client.actions, standard.commands, standard.joint_values())), "the action on all three topics")
+            joint = standard.joints[-1]
+            assert (joint.name, joint.header.stamp) == (["vx", "vy"], now)
+            assert (list(joint.position), list(joint.effort)) == ([], [])
+
+
+def test_action_limits_and_scale_shape_the_published_action(ros_env, client, tiny_policy_dir, reference):
+    obs = observations(1, seed=51)[0]
+    raw = reference.act(obs, GOAL).action
+    scaled = raw * np.float32(0.5)
+    assert abs(scaled[0]) > 1e-3 and abs(scaled[1]) > 1e-3, "this observation shows neither scale nor clip"
+    # Channel 0 is clipped halfway to zero, from whichever side it lies; channel 1 keeps the export's bounds.
+    cut = float(scaled[0]) / 2
+    low, high = [cut if cut < 0 else -1.0, -1.0], [cut if cut > 0 else 1.0, 1.0]
+    want = np.clip(scaled, np.float32(low), np.float32(high))
+    assert want[0] == np.float32(cut) and want[1] == scaled[1] != raw[1]
+    standard = StandardActions(client)
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "action_scale:=0.5", f"action_low:={low}",
+                     f"action_high:={high}"):
+        _act_once(client, obs, standard.commands)
+        for action in client.actions + standard.commands:
+            np.testing.assert_array_equal(action, want)
+
+
+def test_action_limits_wider_than_the_export_refuse_configure(ros_env, tiny_policy_dir):
+    code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "action_high:=[1.5, 1.0]")
+    assert code == 1 and len(lines) == 1, lines
+    assert lines[0].endswith("action_high [1.5, 1.0] is wider than the policy's action bounds [-1.0, -1.0]..[1.0, "
+                             "1.0]: limits may only tighten them; give values within the bounds or leave action_high "
+                             "empty")
 
 
 def test_timer_mode_repeats_the_newest_observation(ros_env, client, tiny_policy_dir, reference):
