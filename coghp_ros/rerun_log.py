@@ -1,8 +1,9 @@
 """Rerun recording of a run: the robot, its scene, the goal and every decoded subgoal chain.
 
-Plain Python (rerun-sdk), shared by `sim_node` and the policy node. One `.rrd` per run, indexed by
-the `step` timeline (simulation steps since the run started, monotonic across episodes) and the
-`episode` timeline. Entities:
+Plain Python (rerun-sdk), shared by `sim_node` and the policy node. One `.rrd` per run (or a stream
+to a viewer), indexed by three timelines: `step` (simulation steps since the run started, monotonic
+across episodes), `episode_step` (steps since the current episode started: every episode from 0)
+and `episode`. Entities:
 
     camera            MuJoCo's offscreen image of the scene every few steps (JPEG; when enabled)
     world/scene       maze walls or the manipulation workspace's reach (static boxes)
@@ -42,18 +43,28 @@ CAMERA_JPEG_QUALITY = 85
 
 class RunRecorder:
     """Writes one run to `path`; call `start_episode`, then `log_step`/`log_subgoals`/`log_image`,
-    then `end_episode`. `action_names` label the action channels; `camera` adds the image view."""
+    then `end_episode`. `action_names` label the action channels; `camera` adds the image view.
+    Instead of a file: `spawn` starts a viewer and streams to it, `connect` streams to the viewer
+    at that gRPC URL (`path` None for either)."""
 
-    def __init__(self, path: str | Path, *, env_name: str, scene=None, path_every: int = 10,
+    def __init__(self, path: str | Path | None, *, env_name: str, scene=None, path_every: int = 10,
                  application_id: str = "coghp_ros", action_names: Sequence[str] | None = None,
-                 camera: bool = False) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+                 camera: bool = False, spawn: bool = False, connect: str | None = None) -> None:
+        if (path is None) == (not spawn and connect is None):
+            raise ValueError("RunRecorder: give exactly one sink: a path, spawn=True or connect=URL")
+        self.path = None if path is None else Path(path)
         self.env_name = env_name
         self.manipulation = is_manipulation(env_name)
         self.path_every = max(1, int(path_every))
         self.rec = rr.RecordingStream(application_id)
-        self.rec.save(self.path, default_blueprint=self._blueprint(scene, camera))
+        blueprint = self._blueprint(scene, camera)
+        if spawn:
+            self.rec.spawn(default_blueprint=blueprint)
+        elif connect is not None:
+            self.rec.connect_grpc(connect, default_blueprint=blueprint)
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(self.path, default_blueprint=blueprint)
         if scene is not None:
             self.rec.log("world/scene", rr.Boxes3D(
                 centers=scene.centers, half_sizes=scene.half_sizes,
@@ -69,16 +80,21 @@ class RunRecorder:
                          static=True)
         self.step = 0
         self.episode = -1
+        self._episode_start = 0  # the `step` at which the current episode started
         self._goal: np.ndarray | None = None
         self._trail: list[np.ndarray] = []
 
     def _set_time(self, step: int | None = None) -> None:
-        self.rec.set_time("step", sequence=self.step if step is None else step)
+        step = self.step if step is None else step
+        self.rec.set_time("step", sequence=step)
+        self.rec.set_time("episode_step", sequence=max(step - self._episode_start, 0))
         self.rec.set_time("episode", sequence=max(self.episode, 0))
 
     def start_episode(self, episode: int, task_id: int, goal: np.ndarray) -> None:
-        """`goal` is the goal state (obs_dim); it is drawn where `chain_points` puts it."""
+        """`goal` is the goal state (obs_dim); it is drawn where `chain_points` puts it. The episode
+        starts at the current `step` (its `episode_step` 0): the last step logged, the state it reset from."""
         self.episode = int(episode)
+        self._episode_start = self.step
         self._goal = chain_points(self.env_name, goal)[0]
         self._trail = []
         self._set_time()
@@ -162,8 +178,9 @@ class RunRecorder:
         self.rec.log("events", rr.TextLog(f"episode {self.episode} {outcome} after {steps} steps",
                                           level="INFO" if success else "WARN"))
 
-    def close(self) -> None:
-        self.rec.flush()
+    def close(self, timeout: float | None = None) -> None:
+        """Finish the recording; `timeout`: raise if the sink has not taken everything by then."""
+        self.rec.flush(timeout_sec=1e38 if timeout is None else timeout)
         self.rec.disconnect()  # finishes the file (footer) and releases the sink
 
     def _log_trail(self) -> None:

@@ -272,3 +272,111 @@ def test_policy_node_recording_of_the_arm_draws_the_gripper_not_the_cube(cube_re
     np.testing.assert_allclose([a[0] for a in agents], gripper_positions(f["states"]), atol=1e-6)
     cubes = rrd_column(tmp_path / "node.rrd", "/world/object", "Boxes3D:centers")
     np.testing.assert_allclose([c[0] for c in cubes], cube_positions(f["states"])[:, 0], atol=1e-6)
+
+
+def _index(path: Path, entity: str, index: str) -> list[tuple[int, int, int]]:
+    """(episode, step, `index`) of every row of `entity`, in step order."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == entity:
+            b = chunk.to_record_batch()
+            rows += zip(b.column("episode").to_pylist(), b.column("step").to_pylist(), b.column(index).to_pylist())
+    return sorted(rows, key=lambda r: r[1])
+
+
+def test_each_episode_has_its_own_step_timeline_beside_the_global_one(recording):
+    path, facts = recording
+    assert "index_name: episode_step" in rerun_cli("rrd", "print", "-vvv", str(path))  # a timeline the viewer lists
+    agent = _index(path, "/world/agent", "episode_step")
+    assert [s for _, s, _ in agent] == list(range(1, facts["steps"] + 1))  # `step` runs on across episodes
+    assert [(e, es) for e, _, es in agent] == [(0, t) for t in range(1, 26)] + [(1, t) for t in range(1, 13)]
+    starts = [(e, es) for e, _, es in _index(path, "/world/goal", "episode_step")]
+    assert starts == [(0, 0), (1, 0)]  # each episode's goal at its own step 0
+
+
+# policy_node's recorder against failing sinks, each in its own process: what is measured includes the
+# exit, which Rerun's own at-exit flush can hold for ever. RECORDER_WAIT only bounds a hang (a failure).
+RECORDER_SCRIPT = """
+import json, resource, sys, time
+import numpy as np
+from coghp_ros import node_rerun
+mode, path, url, fsize, stall = sys.argv[1:]
+node_rerun.STALL_TIMEOUT = float(stall)
+if int(fsize):  # a disk that fills up: writes past fsize bytes fail (EFBIG; Python ignores SIGXFSZ)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(fsize), int(fsize)))
+rec = node_rerun.make_recorder(mode, path, "pointmaze-medium-navigate-v0", url=url)
+end = time.monotonic() + 60
+for i in range(100_000):
+    if rec.error is not None or time.monotonic() > end:
+        break
+    rec.log(np.full(4, i, np.float32), np.ones(4, np.float32), np.zeros(2, np.float32), np.zeros((2, 4), np.float32))
+    time.sleep(0.01)
+running = rec.error
+rec.close()
+print(json.dumps({"running": running, "closed": rec.error}))
+"""
+RECORDER_WAIT = 120.0
+
+
+def _run_recorder(mode: str, path: str, url: str = "", fsize: int = 0, stall: float = 1.0) -> dict:
+    import json
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", RECORDER_SCRIPT, mode, path, url or "rerun+http://127.0.0.1:1/proxy",
+                        str(fsize), str(stall)], capture_output=True, text=True,
+                       timeout=RECORDER_WAIT)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.splitlines()[-1])
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connect_without_a_viewer_says_so_and_closes_cleanly(tmp_path):
+    port = _free_port()  # closed again: nothing listens there
+    out = _run_recorder("connect", str(tmp_path / "unused.rrd"), url=f"rerun+http://127.0.0.1:{port}/proxy")
+    want = (f"rerun_mode connect: no Rerun viewer at 127.0.0.1:{port} (Connection refused): start one with `rerun`, "
+            "or use rerun_mode:=save")
+    assert out == {"running": want, "closed": want}
+
+
+def test_a_viewer_that_never_answers_neither_hangs_close_nor_the_exit(tmp_path):
+    """A loopback listener that accepts TCP and never speaks gRPC: Rerun's flush times out, and dropping
+    that stream (at exit too) or disconnecting it waits for ever."""
+    import socket
+
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)
+        url = f"rerun+http://127.0.0.1:{silent.getsockname()[1]}/proxy"
+        out = _run_recorder("connect", str(tmp_path / "unused.rrd"), url=url, stall=30.0)
+    assert out["closed"] is not None and out["closed"].startswith("rerun_mode connect: ")
+
+
+@pytest.mark.parametrize("fsize, stall, failure", [
+    (1000, 1.0, " has not returned for over 1 s; "),  # rerun's save() or a log call hangs for good
+    (30000, 30.0, "writing {path} failed (RuntimeError: "),  # a periodic flush finds the dead file writer
+], ids=["full-at-open", "fills-while-running"])
+def test_a_full_disk_is_reported_while_running_and_close_returns(tmp_path, fsize, stall, failure):
+    path = tmp_path / "node.rrd"
+    out = _run_recorder("save", str(path), fsize=fsize, stall=stall)
+    assert out["running"] is not None and out["closed"] == out["running"]  # seen before close(), for /diagnostics
+    assert out["running"].startswith("rerun_mode save: ") and failure.format(path=path) in out["running"]
+    assert f"KiB free in {tmp_path}: free space or give another rerun_path; logging stopped" in out["running"]
+
+
+def test_an_impossible_rerun_path_fails_at_configure_in_one_line():
+    from coghp_ros.node_rerun import RecorderError, make_recorder
+
+    with pytest.raises(RecorderError) as err:
+        make_recorder("save", "/proc/coghp-no-such/node.rrd", "pointmaze-medium-navigate-v0")
+    assert str(err.value).startswith("rerun_path /proc/coghp-no-such/node.rrd: cannot create its folder (")
+    assert str(err.value).endswith("give a writable rerun_path, or rerun_mode:=off")
