@@ -21,3 +21,7 @@
     frame_id: map
     odom_frame_id: odom
     base_frame_id: base_link
+    # The arm's gripper: a frame under base_frame_id on /tf (the arm's pose is sim/pose and joint_states).
+    gripper_frame_id: gripper
+    # Sim time; two simulations in two namespaces: `clock` (relative), each node remapped -r /clock:=clock.
+    clock_topic: /clock

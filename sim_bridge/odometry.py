@@ -1,7 +1,8 @@
 """Odometry and TF frames of the simulated agent (REP-105 frames, REP-103 SI units); no node here.
 
 The simulation knows the true pose, so `odom` coincides with `map` (an identity map -> odom, as a
-perfect localiser would publish it) and odom -> base_link is the agent's pose. Velocities are finite
+perfect localiser would publish it) and odom -> base_link is the agent's pose. The arm is fixed:
+base_link is its mount and the gripper is a frame of its own under it. Velocities are finite
 differences over one control step: linear in m/s and angular in rad/s, both in the base_link frame
 as nav_msgs/Odometry's twist is defined.
 """
@@ -60,16 +61,36 @@ def odometry_msg(stamp: Time, pose: tuple[np.ndarray, np.ndarray], twist: tuple[
     return msg  # covariances stay 0: the simulation's pose is exact
 
 
+def relative_pose(parent: tuple[np.ndarray, np.ndarray], child: tuple[np.ndarray, np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The pose of `child` in the frame of `parent`, both (position, quaternion xyzw) in one frame."""
+    (pp, pq), (cp, cq) = parent, child
+    return rotate(quat_conj(pq), np.asarray(cp) - pp), quat_mul(quat_conj(pq), cq)
+
+
+def transform(stamp: Time, parent_frame: str, child_frame: str, pose: tuple[np.ndarray, np.ndarray]
+              ) -> TransformStamped:
+    """`child_frame` at `pose` (position, quaternion xyzw) in `parent_frame`."""
+    t = TransformStamped()
+    t.header.stamp, t.header.frame_id, t.child_frame_id = stamp, parent_frame, child_frame
+    p, q = pose
+    t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (float(x) for x in p)
+    r = t.transform.rotation
+    r.x, r.y, r.z, r.w = (float(x) for x in q)
+    return t
+
+
+IDENTITY = (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+
+
 def transforms(stamp: Time, pose: tuple[np.ndarray, np.ndarray], map_frame: str, odom_frame: str,
                base_frame: str) -> list[TransformStamped]:
     """map -> odom (identity) and odom -> base_link (the agent's pose), for a tf2_msgs/TFMessage."""
-    identity = TransformStamped()
-    identity.header.stamp, identity.header.frame_id, identity.child_frame_id = stamp, map_frame, odom_frame
-    identity.transform.rotation.w = 1.0
-    base = TransformStamped()
-    base.header.stamp, base.header.frame_id, base.child_frame_id = stamp, odom_frame, base_frame
-    p, q = pose
-    base.transform.translation.x, base.transform.translation.y, base.transform.translation.z = (float(x) for x in p)
-    r = base.transform.rotation
-    r.x, r.y, r.z, r.w = (float(x) for x in q)
-    return [identity, base]
+    return [transform(stamp, map_frame, odom_frame, IDENTITY), transform(stamp, odom_frame, base_frame, pose)]
+
+
+def arm_transforms(stamp: Time, base: tuple[np.ndarray, np.ndarray], gripper: tuple[np.ndarray, np.ndarray],
+                   map_frame: str, odom_frame: str, base_frame: str, gripper_frame: str) -> list[TransformStamped]:
+    """A fixed arm: map -> odom (identity), odom -> base_link (the arm's mount), base_link -> gripper."""
+    return [*transforms(stamp, base, map_frame, odom_frame, base_frame),
+            transform(stamp, base_frame, gripper_frame, relative_pose(base, gripper))]

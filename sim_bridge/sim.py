@@ -18,6 +18,7 @@ from coghp_core.envs import make_env
 from coghp_core.errors import ConfigError
 
 RANDOM_GOAL = 0
+ARM_PREFIX = "ur5e/"  # manipspace's robot: the UR5e arm and its Robotiq gripper; the cubes are `object_*`
 SUPPORTED_DOMAINS = ("pointmaze", "antmaze", "cube")
 MAX_CAMERA_SIZE = 2048  # pixels per side
 
@@ -168,6 +169,30 @@ class Simulation:
         yaw = float(np.asarray(info["proprio/effector_yaw"]).reshape(-1)[0])
         quat = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
         return np.asarray(info["proprio/effector_pos"], dtype=np.float64), quat
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position xyz, quaternion xyzw) in the world of the arm's base (manipulation; fixed)."""
+        b = self._u.model.body(ARM_PREFIX + "base").id
+        w, x, y, z = self._u.data.xquat[b]
+        return np.array(self._u.data.xpos[b], dtype=np.float64), np.array([x, y, z, w])
+
+    def joint_state(self) -> tuple[list[str], np.ndarray, np.ndarray]:
+        """(names, positions rad, velocities rad/s) of the arm's joints, the gripper linkage's included
+        (manipulation), as a sensor_msgs/JointState carries them; names without the model's prefix."""
+        m, d = self._u.model, self._u.data
+        joints = [j for j in range(m.njnt) if m.joint(j).name.startswith(ARM_PREFIX)]  # all hinges
+        return ([m.joint(j).name.removeprefix(ARM_PREFIX) for j in joints],
+                np.array([d.qpos[m.jnt_qposadr[j]] for j in joints]),
+                np.array([d.qvel[m.jnt_dofadr[j]] for j in joints]))
+
+    def cube_poses(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(position xyz, quaternion xyzw) in the world of each cube (manipulation), from the env's own state."""
+        info = self._info if "privileged/block_0_pos" in self._info else self._u.compute_ob_info()
+        poses = []
+        for i in range(int(self._u._num_cubes)):
+            w, x, y, z = info[f"privileged/block_{i}_quat"]
+            poses.append((np.asarray(info[f"privileged/block_{i}_pos"], dtype=np.float64), np.array([x, y, z, w])))
+        return poses
 
     def action_names(self) -> list[str]:
         """One name per action channel: the actuated joints (mazes), the effector deltas (manipulation)."""

@@ -1,8 +1,9 @@
 """`ros2 run coghp_ros sim_node`: an OGBench (MuJoCo) simulation behind ROS topics.
 
-Publishes `coghp/observation`, `coghp/goal` (latched, at each reset), `sim/pose`, `sim/odom`,
-`sim/success`, `/tf` (map -> odom -> base_link, where tf2_msgs is installed), `/clock` (sim time) and
-episode results on `/diagnostics`; applies actions from `coghp/action`; records `coghp/subgoals` to
+Publishes `coghp/observation`, `coghp/goal` (latched, at each reset), `sim/pose`, `sim/odom`
+(mazes), `joint_states` and `sim/cube_<i>/pose` (the arm), `sim/success`, `/tf` (map -> odom ->
+base_link, and base_link -> gripper for the arm, where tf2_msgs is installed), `/clock` (sim time;
+`clock_topic`) and episode results on `/diagnostics`; applies actions from `coghp/action`; records `coghp/subgoals` to
 Rerun; `~/reset` restarts the current episode. Relative names follow the node's namespace.
 Its own timers run on a steady clock, so it starts and watches with `use_sim_time` too.
 
@@ -41,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
 
@@ -51,7 +53,7 @@ from coghp_ros.messages import STATE_DIM_LABEL, InvalidMessage, subgoals_from_ms
 from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
 from sim_bridge.chains import ChainMatcher, Match
 from sim_bridge.episodes import EpisodeResult, EpisodeSchedule, summary_line
-from sim_bridge.odometry import body_twist, odometry_msg, transforms
+from sim_bridge.odometry import arm_transforms, body_twist, odometry_msg, transforms
 from sim_bridge.sim import Simulation, StepResult
 
 try:  # on a ROS install; not on PyPI, so the pip-only venv has odometry but no /tf
@@ -67,10 +69,12 @@ TOPICS = (
     ("pub", io.OBSERVATION, "std_msgs/Float32MultiArray"),
     ("pub", io.GOAL, "std_msgs/Float32MultiArray (transient-local)"),
     ("pub", io.SIM_POSE, "geometry_msgs/PoseStamped"),
-    ("pub", io.SIM_ODOM, "nav_msgs/Odometry"),
+    ("pub", io.SIM_ODOM, "nav_msgs/Odometry (mazes)"),
+    ("pub", io.JOINT_STATES, "sensor_msgs/JointState (the arm)"),
+    ("pub", io.SIM_CUBE_POSE.format(index="<i>"), "geometry_msgs/PoseStamped (the arm: each cube)"),
     ("pub", io.SIM_SUCCESS, "std_msgs/Bool"),
     ("pub", io.TF, "tf2_msgs/TFMessage (where tf2_msgs is installed)"),
-    ("pub", io.CLOCK, "rosgraph_msgs/Clock"),
+    ("pub", io.CLOCK, "rosgraph_msgs/Clock (on clock_topic)"),
     ("pub", io.DIAGNOSTICS, "diagnostic_msgs/DiagnosticArray"),
     ("sub", io.ACTION, "std_msgs/Float32MultiArray"),
     ("sub", io.SUBGOALS, "std_msgs/Float32MultiArray (with rrd_path)"),
@@ -123,8 +127,13 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
                                    ParameterType.PARAMETER_STRING)),
     "odom_frame_id": ("odom", descriptor("odometry frame (REP-105): sim/odom's frame; identical to frame_id "
                                          "in simulation", ParameterType.PARAMETER_STRING)),
-    "base_frame_id": ("base_link", descriptor("the agent's body frame: sim/odom's child frame",
-                                              ParameterType.PARAMETER_STRING)),
+    "base_frame_id": ("base_link", descriptor("the agent's body frame: sim/odom's child frame (the arm's "
+                                              "mount)", ParameterType.PARAMETER_STRING)),
+    "gripper_frame_id": ("gripper", descriptor("the arm: its gripper's frame, a child of base_frame_id on /tf",
+                                               ParameterType.PARAMETER_STRING)),
+    "clock_topic": (io.CLOCK, descriptor(
+        "where sim time goes; two simulations side by side: a relative `clock`, so each namespace has its own "
+        "(then remap each of its nodes' /clock onto it: -r /clock:=clock)", ParameterType.PARAMETER_STRING)),
 }
 
 
@@ -138,8 +147,9 @@ class SimNode(Node):
         if unknown:
             self.get_logger().warning(f"ignoring unknown parameter(s) {', '.join(unknown)}: "
                                       f"{NODE_NAME} --help lists its parameters")
-        if not all(p[k] for k in ("frame_id", "odom_frame_id", "base_frame_id")):
-            raise CoGHPError("frame_id, odom_frame_id and base_frame_id must not be empty")
+        if not all(p[k] for k in ("frame_id", "odom_frame_id", "base_frame_id", "gripper_frame_id", "clock_topic")):
+            raise CoGHPError("frame_id, odom_frame_id, base_frame_id, gripper_frame_id and clock_topic must not be "
+                             "empty")
         if p["mode"] not in MODES:
             raise CoGHPError(f"mode '{p['mode']}' is not one of: {', '.join(MODES)}")
         self.mode: str = p["mode"]
@@ -149,6 +159,7 @@ class SimNode(Node):
         self.frame_id: str = p["frame_id"]
         self.odom_frame_id: str = p["odom_frame_id"]
         self.base_frame_id: str = p["base_frame_id"]
+        self.gripper_frame_id: str = p["gripper_frame_id"]
         self._last_pose: tuple[np.ndarray, np.ndarray] | None = None  # for odometry's finite differences
         self.camera_every: int = p["camera_every"] if p["rrd_path"] else 0
         camera = (p["camera_width"], p["camera_height"]) if self.camera_every else (0, 0)
@@ -178,9 +189,16 @@ class SimNode(Node):
         self.goal_pub = self.create_publisher(Float32MultiArray, io.GOAL, GOAL_QOS)
         self.success_pub = self.create_publisher(Bool, io.SIM_SUCCESS, STREAM_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, io.SIM_POSE, STREAM_QOS)
-        self.odom_pub = self.create_publisher(Odometry, io.SIM_ODOM, STREAM_QOS)
+        self.arm = not self.sim.is_maze
+        if self.arm:  # a fixed arm has no odometry: its joints, its gripper on /tf, the cubes it moves
+            self.odom_pub = None
+            self.joint_pub = self.create_publisher(JointState, io.JOINT_STATES, STREAM_QOS)
+            self.cube_pubs = [self.create_publisher(PoseStamped, io.SIM_CUBE_POSE.format(index=i), STREAM_QOS)
+                              for i in range(len(self.sim.cube_poses()))]
+        else:
+            self.odom_pub = self.create_publisher(Odometry, io.SIM_ODOM, STREAM_QOS)
         self.tf_pub = self.create_publisher(TFMessage, io.TF, STREAM_QOS) if TFMessage else None
-        self.clock_pub = self.create_publisher(Clock, io.CLOCK, STREAM_QOS)
+        self.clock_pub = self.create_publisher(Clock, p["clock_topic"], STREAM_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, io.DIAGNOSTICS, STREAM_QOS)
         self.action_sub = self.create_subscription(Float32MultiArray, io.ACTION, self._on_action, STREAM_QOS)
         if self.recorder:  # the policy publishes its chains only while someone listens
@@ -282,14 +300,23 @@ class SimNode(Node):
         stamp_ns = self.total_steps * self._dt_ns
         stamp = Time(nanoseconds=stamp_ns).to_msg()
         self.clock_pub.publish(Clock(clock=stamp))
-        position, quat = self.sim.agent_pose()
-        pose = PoseStamped()
-        pose.header.stamp, pose.header.frame_id = stamp, self.frame_id
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in position)
-        o = pose.pose.orientation
+        now = self.sim.agent_pose()
+        self.pose_pub.publish(self._pose_msg(stamp, now))
+        if self.arm:
+            self._publish_arm(stamp, now)
+        else:
+            self._publish_odometry(stamp, now)
+        self.success_pub.publish(Bool(data=bool(success)))
+
+    def _pose_msg(self, stamp, pose: tuple[np.ndarray, np.ndarray]) -> PoseStamped:
+        msg = PoseStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, self.frame_id
+        (position, quat), p, o = pose, msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = (float(v) for v in position)
         o.x, o.y, o.z, o.w = (float(v) for v in quat)
-        self.pose_pub.publish(pose)
-        now = (position, quat)
+        return msg
+
+    def _publish_odometry(self, stamp, now: tuple[np.ndarray, np.ndarray]) -> None:
         fresh = self.sim.episode_step == 0 or self._last_pose is None  # an episode starts at rest
         twist = (np.zeros(3), np.zeros(3)) if fresh else body_twist(self._last_pose, now, self.sim.dt)
         self._last_pose = now
@@ -297,7 +324,18 @@ class SimNode(Node):
         if self.tf_pub is not None:
             self.tf_pub.publish(TFMessage(transforms=transforms(stamp, now, self.frame_id, self.odom_frame_id,
                                                                 self.base_frame_id)))
-        self.success_pub.publish(Bool(data=bool(success)))
+
+    def _publish_arm(self, stamp, gripper: tuple[np.ndarray, np.ndarray]) -> None:
+        names, positions, velocities = self.sim.joint_state()
+        joints = JointState(name=names, position=positions.tolist(), velocity=velocities.tolist())
+        joints.header.stamp = stamp
+        self.joint_pub.publish(joints)
+        for pub, cube in zip(self.cube_pubs, self.sim.cube_poses(), strict=True):
+            pub.publish(self._pose_msg(stamp, cube))
+        if self.tf_pub is not None:
+            self.tf_pub.publish(TFMessage(transforms=arm_transforms(
+                stamp, self.sim.base_pose(), gripper, self.frame_id, self.odom_frame_id, self.base_frame_id,
+                self.gripper_frame_id)))
 
     def _publish_diagnostic(self, level: bytes, what: str, message: str, **values) -> None:
         status = DiagnosticStatus(level=level, name=f"{self.get_fully_qualified_name()}: {what}", message=message,

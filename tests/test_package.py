@@ -109,6 +109,10 @@ def test_launch_file_names_real_executables_nodes_parameters_and_arguments():
     declared = {_literal_args(c)[0] for c in calls if _call_name(c) == "DeclareLaunchArgument"}
     used = {_literal_args(c)[0] for c in calls if _call_name(c) == "LaunchConfiguration"}
     assert used == declared, (used ^ declared)
+    defaults = {_literal_args(c)[0]: k.value.value for c in calls if _call_name(c) == "DeclareLaunchArgument"
+                for k in c.keywords if k.arg == "default_value" and isinstance(k.value, ast.Constant)}
+    # RViz's 2D Goal Pose publishes the absolute /goal_pose: a relative default would miss it under a namespace.
+    assert (defaults["goal_pose_topic"], defaults["clock_topic"]) == ("/goal_pose", "/clock")
     scripts = re.findall(r'"(\w+) = [\w.]+:main"', (REPO / "setup.py").read_text())
     nodes = [c for c in calls if _call_name(c) == "Node"]
     assert len(nodes) == 2

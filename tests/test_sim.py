@@ -307,3 +307,46 @@ def test_end_of_episode_settles_waiting_chains_and_drops_stale_ones():
     assert m.chain(150, np.ones((1, 2))) == []  # the previous episode's late chain ...
     assert m.action(400, _state(9), 9) == []  # ... is older than this episode's first action: dropped
     assert m.end_episode() == []
+
+
+def test_the_arms_joints_cubes_and_base_come_from_the_model():
+    """What sim_node publishes for the arm, against the env's own accounts (its info dict, MuJoCo's bodies)."""
+    import mujoco
+
+    from sim_bridge.odometry import arm_transforms, quat_mul, rotate
+
+    sim = Simulation("cube-double-play-v0", seed=0)
+    sim.reset(1, seed=4)
+    for _ in range(5):
+        sim.step([0.5, -0.5, -0.3, 0.4, 1.0])
+    info = sim.env.unwrapped.compute_ob_info()
+    names, positions, velocities = sim.joint_state()
+    assert names[:6] == ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
+                         "wrist_3_joint"] and len(names) == len(positions) == len(velocities) == 6 + 8  # + Robotiq
+    assert all(n.startswith("robotiq/") for n in names[6:])
+    np.testing.assert_allclose(positions[:6], info["proprio/joint_pos"], atol=1e-9)
+    np.testing.assert_allclose(velocities[:6], info["proprio/joint_vel"], atol=1e-9)
+    assert np.abs(velocities).max() > 0.01  # it moved: these are this step's values, not a reset's
+    cubes = sim.cube_poses()
+    assert len(cubes) == 2
+    for i, (p, q) in enumerate(cubes):
+        np.testing.assert_allclose(p, info[f"privileged/block_{i}_pos"], atol=1e-9)
+        w, x, y, z = info[f"privileged/block_{i}_quat"]
+        np.testing.assert_allclose(q, [x, y, z, w], atol=1e-9)  # ROS order: xyzw
+    m, d = sim.env.unwrapped.model, sim.env.unwrapped.data
+    base = sim.base_pose()
+    np.testing.assert_allclose(base[0], d.xpos[m.body("ur5e/base").id])
+    # base_link -> gripper composed onto odom -> base_link gives the gripper's world pose back.
+    gripper = sim.agent_pose()
+    tf = arm_transforms(None, base, gripper, "map", "odom", "base_link", "gripper")
+    assert [(t.header.frame_id, t.child_frame_id) for t in tf] == [("map", "odom"), ("odom", "base_link"),
+                                                                  ("base_link", "gripper")]
+    t = tf[2].transform
+    rel_p = np.array([t.translation.x, t.translation.y, t.translation.z])
+    rel_q = np.array([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w])
+    np.testing.assert_allclose(base[0] + rotate(base[1], rel_p), gripper[0], atol=1e-9)
+    np.testing.assert_allclose(quat_mul(base[1], rel_q), gripper[1], atol=1e-9)
+    assert np.linalg.norm(rel_p - gripper[0]) > 0.1  # the base's 90° turn matters: not the world pose again
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, d.xquat[m.body("ur5e/base").id])
+    np.testing.assert_allclose(rotate(base[1], [1.0, 0.0, 0.0]), mat.reshape(3, 3)[:, 0], atol=1e-9)

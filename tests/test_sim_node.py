@@ -16,6 +16,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float32MultiArray
 from std_srvs.srv import Trigger
@@ -415,6 +416,52 @@ def test_namespace_and_odometry(ros_env, procs):
         v = odom.twist.twist.linear
         np.testing.assert_allclose([v.x, v.y, v.z], [*want, 0.0], atol=1e-9)
     assert client.odom[-1].twist.twist.linear.x > 0 > client.odom[-1].twist.twist.linear.y  # (1, -0.5) pushes
+
+
+def test_the_arm_publishes_joints_gripper_and_cubes_and_its_clock_under_the_namespace(ros_env, procs):
+    """A fixed arm has no odometry: joint_states, the gripper on sim/pose, each cube's pose. clock_topic:=clock
+    puts sim time under the namespace, so two simulations side by side do not share /clock."""
+    from sensor_msgs.msg import JointState
+
+    arm, actions = "cube-single-play-v0", [[0.5, -0.5, -0.3, 0.2, 1.0]] * 3
+    sim = Simulation(arm)
+    sim.reset(1, seed=episode_seed(SEED, 1, 0))
+    want = [(sim.joint_state(), sim.cube_poses()[0], sim.agent_pose())]
+    for a in actions:
+        sim.step(a)
+        want.append((sim.joint_state(), sim.cube_poses()[0], sim.agent_pose()))
+    client = Client(actions, ns="/robot1")
+    joints: list[JointState] = []
+    cubes: list[PoseStamped] = []
+    clock: list[int] = []
+    client.node.create_subscription(JointState, "/robot1/joint_states", joints.append, RELIABLE)
+    client.node.create_subscription(PoseStamped, "/robot1/sim/cube_0/pose", cubes.append, RELIABLE)
+    client.node.create_subscription(Clock, "/robot1/clock", lambda m: clock.append(Time.from_msg(m.clock).nanoseconds),
+                                    RELIABLE)
+    try:
+        proc = start_sim(ros_env, "-r", "__ns:=/robot1", env=arm, task_id=1, episodes=1, max_steps=3,
+                         clock_topic="clock")
+        procs.append(proc)
+        client.spin_until(lambda: proc.poll() is not None, proc)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        client.close()
+    assert proc.returncode == 0, err
+    assert (len(joints), len(cubes), len(client.poses), len(client.obs)) == (4, 4, 4, 3)  # the reset and 3 steps
+    assert client.odom == [] and client.clock == []  # no sim/odom for an arm, nothing on the global /clock
+    assert clock == [round(i * sim.dt * 1e9) for i in range(4)]
+    for (names_pos_vel, cube, gripper), js, cube_msg, pose in zip(want, joints, cubes, client.poses, strict=True):
+        names, positions, velocities = names_pos_vel
+        assert list(js.name) == names and js.header.stamp == pose.header.stamp == cube_msg.header.stamp
+        np.testing.assert_allclose(js.position, positions, atol=1e-9)
+        np.testing.assert_allclose(js.velocity, velocities, atol=1e-9)
+        for msg, (p, q) in ((cube_msg, cube), (pose, gripper)):
+            assert msg.header.frame_id == "map"
+            got = msg.pose
+            np.testing.assert_allclose([got.position.x, got.position.y, got.position.z], p, atol=1e-9)
+            np.testing.assert_allclose([got.orientation.x, got.orientation.y, got.orientation.z, got.orientation.w],
+                                       q, atol=1e-9)
+    assert not np.allclose(joints[0].position, joints[-1].position)  # the arm moved
 
 
 def test_help_and_unknown_parameters(ros_env):
