@@ -307,7 +307,7 @@ node_rerun.STALL_TIMEOUT = float(stall)
 if int(fsize):  # a disk that fills up: writes past fsize bytes fail (EFBIG; Python ignores SIGXFSZ)
     resource.setrlimit(resource.RLIMIT_FSIZE, (int(fsize), int(fsize)))
 rec = node_rerun.make_recorder(mode, path, "pointmaze-medium-navigate-v0", url=url)
-end = time.monotonic() + 60
+end = time.monotonic() + 600  # only a cap: the failure shows within seconds (minutes on a starved CPU)
 for i in range(100_000):
     if rec.error is not None or time.monotonic() > end:
         break
@@ -317,7 +317,7 @@ running = rec.error
 rec.close()
 print(json.dumps({"running": running, "closed": rec.error}))
 """
-RECORDER_WAIT = 120.0
+RECORDER_WAIT = 900.0
 
 
 def _run_recorder(mode: str, path: str, url: str = "", fsize: int = 0, stall: float = 1.0) -> dict:
