@@ -493,6 +493,7 @@ class PolicyNode(LifecycleNode):
         values = report.values + [("callback errors", str(self._callback_errors))]
         if self._recorder is not None and self._recorder.error:
             values.append(("rerun error", self._recorder.error))
+            status.level = max(status.level, DiagnosticStatus.WARN)  # still acting; the recording stopped
         status.values = [KeyValue(key=k, value=v) for k, v in values]
         return status
 
@@ -504,8 +505,10 @@ class PolicyNode(LifecycleNode):
 
     def destroy_node(self) -> None:
         if self._recorder is not None:  # finish the .rrd even when stopped without a lifecycle shutdown
-            self._recorder.close()
-            self._recorder = None
+            recorder, self._recorder = self._recorder, None
+            recorder.close()
+            if recorder.error:
+                self.get_logger().warning(recorder.error)
         super().destroy_node()
 
     def start(self) -> bool:

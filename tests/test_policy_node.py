@@ -8,6 +8,7 @@ an action for an earlier observation would arrive before the one for a later obs
 from __future__ import annotations
 
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -616,6 +617,28 @@ def test_rerun_save_records_position_goal_and_chain(ros_env, client, tiny_policy
         np.testing.assert_allclose(chain, np.c_[near_to_far, np.zeros(2)], rtol=1e-6)
     np.testing.assert_allclose(_rrd_values(rrd, "/world/goal", "Points3D:positions")[-1], [[20.0, 20.0, 0.0]])
     assert "reset: goal cleared" in _rrd_values(rrd, "/events", "TextLog:text")[-1]
+
+
+def test_rerun_connect_without_a_viewer_warns_keeps_acting_and_exits_0(ros_env, client, tiny_policy_dir,
+                                                                         reference):
+    """No viewer on the default port: the node still acts, diagnostics WARN with the recorder's reason, and
+    SIGINT ends it with exit 0 and no traceback (the recorder's close is bounded)."""
+    with socket.socket() as probe:
+        if probe.connect_ex(("127.0.0.1", 9876)) == 0:
+            pytest.skip("something listens on 127.0.0.1:9876 (a Rerun viewer?)")
+    obs = observations(1, seed=21)[0]
+    with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "rerun_mode:=connect") as proc:
+        client.connected()
+        client.goal_pub.publish(vec_msg(GOAL))
+        client.spin_until(lambda: (client.obs_pub.publish(vec_msg(obs)), client.executor.spin_once(timeout_sec=0.05),
+                                   bool(client.actions))[-1], "an action with the recorder failed")
+        np.testing.assert_array_equal(client.actions[-1], reference.act(obs, GOAL).action)
+        status = client.wait_status(lambda s: "rerun error" in _values(s), "the recorder's failure on /diagnostics")
+        assert status.level == DiagnosticStatus.WARN
+        assert "no Rerun viewer" in _values(status)["rerun error"]
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(WAIT) == 0
+        assert "Traceback" not in proc.stdout.read()
 
 
 def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, tiny_policy_dir):
