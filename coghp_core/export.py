@@ -223,10 +223,18 @@ def export(run_path: str | Path, out_dir: str | Path) -> Path:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run_path", metavar="RUN", help="run directory (or its checkpoint.pt) made by coghp train")
     p.add_argument("--out", required=True, metavar="POLICY_DIR", help="directory to write the policy into")
+    p.add_argument("--onnx", action="store_true",
+                   help="also write POLICY_DIR/policy.onnx for the onnxruntime backend (CoGHP, temperature 0), "
+                        "checked against the torch runtime before it is written")
 
 
 def run(args: argparse.Namespace) -> int:
     out = export(args.run_path, args.out)
+    # A graph left from an earlier export would sit beside new weights: rewrite it too (it is refused by checksum).
+    if args.onnx or (out / "policy.onnx").exists():
+        from coghp_core.onnx_backend import export_onnx
+
+        export_onnx(out)
     size = sum(f.stat().st_size for f in out.iterdir()) / 1e6
     print(f"exported {args.run_path} -> {out} ({size:.1f} MB)")
     return 0

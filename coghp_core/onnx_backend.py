@@ -43,8 +43,8 @@ def _import_onnxruntime():
     try:
         import onnxruntime
     except ImportError:
-        raise CoGHPError("onnxruntime is not installed: pip install onnxruntime (the version pinned in "
-                         "requirements.txt), or use the torch backend") from None
+        raise CoGHPError("onnxruntime is not installed: pip install -r requirements-onnx.txt (the pinned "
+                         "versions), or use the torch backend") from None
     return onnxruntime
 
 

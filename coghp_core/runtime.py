@@ -29,6 +29,8 @@ from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
 from coghp_core.shipped import resolve_policy
 from coghp_core.threads import governor_for
 
+BACKENDS = ("torch", "onnx")  # what Policy.load(backend=...) and policy_node's `backend` accept
+
 
 @dataclass(frozen=True)
 class PolicyOutput:
@@ -314,7 +316,8 @@ class Policy:
         self._gen = torch.Generator()
 
     @classmethod
-    def load(cls, path: str | Path, num_threads: int | None = 1, fast: bool = True, exact: bool = True) -> "Policy":
+    def load(cls, path: str | Path, num_threads: int | None = 1, fast: bool = True, exact: bool = True,
+             backend: str = "torch") -> "Policy":
         """Load an exported policy directory, or a shipped policy by name (`coghp_core.shipped_policies()`,
         e.g. "pointmaze-medium-navigate"); every failure is a one-line CheckpointError.
 
@@ -329,8 +332,17 @@ class Policy:
         0.2 ms less per action for the shipped pointmaze policy, but the two kernels round
         differently (actions moved by up to 4e-6 there). It toggles torch's global oneDNN flag
         for the duration of the call, so do not run other torch work on other threads meanwhile.
+
+        `backend="onnx"` acts through onnxruntime on POLICY_DIR/policy.onnx (`coghp export --onnx`;
+        CoGHP, temperature 0 only); torch stays the reference.
         """
+        if backend not in BACKENDS:
+            raise CheckpointError(f"backend '{backend}' is not one of: {', '.join(BACKENDS)}")
         path = resolve_policy(path)
+        if backend == "onnx":
+            from coghp_core.onnx_backend import OnnxPolicy  # onnxruntime only when asked for
+
+            return OnnxPolicy.load(path, num_threads=num_threads or 1)
         meta, state = read_policy(path)
         try:
             actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if agent_entry(meta.agent).lean_export

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (pip install -r requirements.txt)")
+pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (pip install -r requirements-onnx.txt)")
 
 from coghp_core import onnx_backend  # noqa: E402
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig  # noqa: E402
@@ -108,7 +108,7 @@ def test_bad_uses_get_one_line_errors(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="needs out=PATH"):  # a loaded Policy does not know its directory
         export_onnx(Policy.load(POLICIES / "pointmaze-medium-navigate"))
     monkeypatch.setitem(sys.modules, "onnxruntime", None)  # as if not installed
-    with pytest.raises(CoGHPError, match="onnxruntime is not installed: pip install onnxruntime"):
+    with pytest.raises(CoGHPError, match="onnxruntime is not installed: pip install -r requirements-onnx.txt"):
         OnnxPolicy(read_meta(POLICIES / "pointmaze-medium-navigate"), b"")
 
 
@@ -139,3 +139,20 @@ def test_the_ros_controller_drives_an_onnx_policy_as_it_drives_the_torch_one(tmp
         actions.append(controller.observe([4.0, 9.0], now=0.0).action)
     np.testing.assert_allclose(actions[1], actions[0], rtol=0, atol=TOL)
     assert np.abs(actions[0]).max() > 0.1  # a real action, not the stop action
+
+
+def test_coghp_export_onnx_then_policy_load_backend_onnx_acts_as_torch(tiny_policy_dir, tmp_path):
+    from coghp_core.cli import main
+
+    out = tmp_path / "policy"
+    assert main(["export", str(tiny_policy_dir.parent / "run"), "--out", str(out), "--onnx"]) == 0
+    assert (out / onnx_backend.ONNX_NAME).is_file()
+    fast = Policy.load(out, backend="onnx")
+    assert isinstance(fast, OnnxPolicy)
+    ref = Policy.load(out)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        obs, goal = rng.uniform(0, 20, size=(2, ref.obs_dim)).astype(np.float32)
+        assert_same(ref.act(obs, goal), fast.act(obs, goal))
+    with pytest.raises(CheckpointError, match="backend 'tensorrt' is not one of: torch, onnx"):
+        Policy.load(out, backend="tensorrt")

@@ -247,6 +247,31 @@ def test_actions_subgoals_and_markers_match_the_runtime(ros_env, client, tiny_po
         assert float(values["inference p99 ms"]) >= float(values["inference p50 ms"]) > 0
 
 
+def test_backend_onnx_acts_as_the_torch_runtime_on_the_wire(ros_env, client, tiny_policy_dir, reference, tmp_path):
+    pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (pip install -r requirements-onnx.txt)")
+    import shutil
+
+    from coghp_core.onnx_backend import OnnxPolicy, export_onnx
+
+    policy = Path(shutil.copytree(tiny_policy_dir, tmp_path / "policy"))
+    export_onnx(policy)
+    with policy_node(ros_env, f"policy_path:={policy}", "backend:=onnx"):
+        client.prime(GOAL, observations(1, seed=98)[0], OnnxPolicy.load(policy))  # the node's own numbers
+        for obs in observations(5, seed=4):
+            before = len(client.subgoals)
+            action = client.ping_obs(obs)
+            client.spin_until(lambda: len(client.subgoals) > before, "subgoals")
+            want = reference.act(obs, GOAL)
+            np.testing.assert_allclose(action, want.action, rtol=0, atol=1e-5)
+            np.testing.assert_allclose(subgoals_from_msg(client.subgoals[-1]), want.subgoals, rtol=0, atol=1e-4)
+
+
+def test_unknown_backend_exits_with_one_clear_line(ros_env, tiny_policy_dir):
+    code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "backend:=tensorrt")
+    assert code != 0 and len(lines) == 1, lines
+    assert "backend 'tensorrt' is not one of: torch, onnx" in lines[0]
+
+
 def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, tiny_policy_dir, reference):
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
         client.connected()
