@@ -76,8 +76,12 @@ def check_env_arguments(args: argparse.Namespace, argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     selected = next((a for a in argv if a in SUBCOMMANDS), None)
-    parser = build_parser(selected)
-    args = parser.parse_args(argv)
+    try:  # building the parser imports the command's module (torch): seconds in which Ctrl-C may come
+        parser = build_parser(selected)
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("coghp: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
     if not getattr(args, "_run", None):
         parser.print_help()
         return 2

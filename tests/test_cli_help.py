@@ -103,3 +103,13 @@ def test_flags_do_not_print_the_state_they_turn_off():
     text = _leaf_parsers()["train"].format_help()
     block = text.split("\n  --no-tensorboard ", 1)[1].split("\n  -", 1)[0]
     assert "write no TensorBoard event files" in block and "(default" not in block
+
+
+def test_ctrl_c_while_the_command_module_imports_exits_130_without_a_traceback(monkeypatch, capsys):
+    """`coghp train` spends its first seconds importing torch, before the command runs: Ctrl-C there too."""
+    def interrupted(selected=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["train", "--env", "pointmaze-medium-navigate-v0"]) == 130
+    assert capsys.readouterr().err.strip() == "coghp: interrupted"
