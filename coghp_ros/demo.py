@@ -32,8 +32,10 @@ import threading
 import time
 from pathlib import Path
 
+from coghp_core import shipped
 from coghp_core.env_names import parse_env_name
 from coghp_core.errors import CheckpointError, CoGHPError, ConfigError
+from coghp_core.suggest import pipeline_commands
 
 PACKAGE = "coghp_ros"
 DEFAULT_ENV = "pointmaze-medium-navigate-v0"
@@ -44,26 +46,6 @@ CAMERA_EVERY = 25  # steps between camera frames in the recording (0.3-0.6 s eac
 STALL_S = 10.0
 _WAITING = re.compile(r"lockstep: no action for step (\d+)")
 _NODE_WARNING = re.compile(r"^\[(?:WARN|ERROR)\] \[[^]]*\] \[[^]]*\]: (.*)$")
-
-
-def policy_roots() -> list[Path]:
-    """Where shipped policies may live (one directory per dataset name without "-v0"), first match wins:
-    the installed package's share directory (prefix/share/coghp_ros beside prefix/lib/pythonX/site-packages:
-    pip and colcon both lay it out so), the source tree (an editable install: newer than any copy), the
-    ament index's share directory (a sourced ROS workspace laid out otherwise)."""
-    here = Path(__file__).absolute()  # where it is installed (a symlink install points into the sources)
-    roots = [here.parents[4] / "share" / PACKAGE / "policies"] if len(here.parents) > 4 else []
-    roots.append(Path(__file__).resolve().parents[1] / "policies")
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        try:
-            roots.append(Path(get_package_share_directory(PACKAGE)) / "policies")
-        except (PackageNotFoundError, ValueError, OSError):  # OSError: no AMENT_PREFIX_PATH (not sourced)
-            pass
-    except ImportError:
-        pass
-    return roots
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -108,7 +90,7 @@ def ogbench_env(name: str) -> str:
 def shipped_policy(env_name: str) -> Path:
     """The shipped policy directory for `env_name` (the first root that has one, else the first root's)."""
     name = env_name.removesuffix("-v0")
-    roots = policy_roots()
+    roots = shipped.policy_roots()
     return next((r / name for r in roots if (r / name / "policy.json").is_file()), roots[0] / name)
 
 
@@ -118,9 +100,12 @@ def choose(env_arg: str | None, policy_arg: Path | None) -> tuple[str, Path]:
         env_name = env_arg or DEFAULT_ENV
         policy_dir = shipped_policy(env_name)
         if not (policy_dir / "policy.json").is_file():
-            raise ConfigError(f"no shipped policy for {env_name}: make one with `coghp datagen --env {env_name} "
-                              f"--out data && coghp train --env {env_name} --dataset-dir data --out runs/{env_name} "
-                              f"&& coghp export runs/{env_name} --out DIR`, then pass --policy DIR")
+            name = env_name.removesuffix("-v0")
+            make = " && ".join(c.split("  #")[0].strip() for c in
+                               pipeline_commands(env_name, "data", f"runs/{name}", f"policies/{name}")
+                               if c.startswith(("coghp datagen", "coghp train", "coghp export")))
+            raise ConfigError(f"no shipped policy for {env_name}: make one with `{make}`, "
+                              f"then pass --policy policies/{name}")
     else:
         policy_dir = policy_arg.expanduser().resolve()
     trained_on = policy_env(policy_dir)

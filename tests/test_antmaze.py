@@ -286,7 +286,7 @@ def test_demo_env_and_policy_must_name_the_same_maze(tiny_policy_dir, ant_policy
         assert err.count("\n") == 0 and err.startswith("coghp demo: error: policy ")
         assert f"was trained on {trained_on}, not in {env_name}'s environment ({demo.ogbench_env(env_name)})" in err
     # --env alone takes the shipped policy for that env, and says so when there is none.
-    monkeypatch.setattr(demo, "policy_roots", lambda: [tmp_path])
+    monkeypatch.setattr(demo.shipped, "policy_roots", lambda: [tmp_path])
     assert cli(["demo", "--env", ANT]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0

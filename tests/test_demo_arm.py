@@ -52,7 +52,7 @@ def test_demo_runs_the_arm_and_records_the_robot(ros_env, cube_policy, tmp_path,
     # `--env` alone takes the shipped policy for the arm: here the tiny one, as if it were installed.
     roots = tmp_path / "share"
     shutil.copytree(cube_policy, roots / "cube-single-noisy")
-    monkeypatch.setattr(demo, "policy_roots", lambda: [roots])
+    monkeypatch.setattr(demo.shipped, "policy_roots", lambda: [roots])
     assert demo.run(args) == 0
     out = capsys.readouterr().out
     assert f"demo: {CUBE}, policy {roots / 'cube-single-noisy'}" in out
@@ -115,11 +115,12 @@ def test_demo_runs_the_arm_and_records_the_robot(ros_env, cube_policy, tmp_path,
 
 
 def test_demo_without_a_shipped_policy_says_how_to_make_one(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(demo, "policy_roots", lambda: [tmp_path])
+    monkeypatch.setattr(demo.shipped, "policy_roots", lambda: [tmp_path])
     assert cli(["demo", "--env", CUBE]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith(f"coghp demo: error: no shipped policy for {CUBE}: make one with ")
-    assert f"`coghp datagen --env {CUBE} --out data && coghp train --env {CUBE} --dataset-dir data" in err
+    assert f"`coghp datagen --env {CUBE} --out data" in err and "--steps 25000" in err and "--threads 0" in err
+    assert "then pass --policy policies/cube-single-noisy" in err
 
 
 def test_shipped_policies_come_from_the_installed_share_directory(tmp_path):
