@@ -39,6 +39,7 @@ from coghp_core.agents import AGENTS, entry_for_config, get_agent
 from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint, non_finite_tensor,
                                    save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler
+from coghp_core.env_names import check_env_name
 from coghp_core.errors import CheckpointError, ConfigError, Interrupted, RunError, TrainingDiverged
 from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
 from coghp_core.threads import ThreadGovernor, available_cpus
@@ -341,6 +342,8 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
 
     if resume and overwrite:
         raise ConfigError("--resume continues a run and --overwrite replaces one: give one of them")
+    if not resume and spec.env_name:  # empty: a warm start takes the policy's env
+        check_env_name(spec.env_name)  # the Python API gets the CLI's did-you-mean too
     if resume:
         run = Path(resume)
         _read_run_config(run)  # a missing or damaged run is reported before the lock file is made

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from coghp_core.env_names import EnvName, parse_env, parse_env_name
+from coghp_core.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -118,3 +119,12 @@ def test_the_cli_checks_every_env_before_the_command_runs_and_prints_the_fixed_c
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.endswith(f"Run: {fixed}") and len(err.splitlines()) == 1
+
+
+def test_the_python_training_api_gets_the_did_you_mean_before_reading_any_data(tmp_path):
+    from coghp_core.train import TrainSpec, train
+
+    with pytest.raises(ConfigError, match="antmaze-medium-navigate-v0"):
+        train(TrainSpec(env_name="antmaze-medum-navigate-v0", dataset_dir=str(tmp_path / "nowhere"), steps=1,
+                        out=str(tmp_path / "run")))
+    assert not (tmp_path / "run").exists()
