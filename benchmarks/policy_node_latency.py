@@ -210,7 +210,10 @@ def main(argv: list[str] | None = None) -> int:
     load_before = os.getloadavg()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
-    proc = subprocess.Popen([*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}"], env=env)
+    # command_timeout 0: the pauses between phases would otherwise end in the fail-safe's stop action, a reply to
+    # no observation; the round trip is what is measured here, the stop path has its own tests.
+    proc = subprocess.Popen([*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}",
+                             "-p", "command_timeout:=0.0"], env=env)
     rclpy.init()
     client = Client(known)
     executor = EventsExecutor()

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -223,7 +224,9 @@ def test_cli_unknown_env_is_one_line_error(tmp_path: Path, capsys: pytest.Captur
     assert datagen_cli(["datagen", "--env", "pointmaze-tiny-navigate-v0", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("coghp datagen: error:") and "\n" not in err
-    assert "pointmaze-medium-navigate-v0" in err
+    assert "'pointmaze-tiny-navigate-v0' is not an OGBench environment" in err
+    fixed = re.search(r"did you mean (\S+?)\? Run: coghp datagen --env (\S+) --out ", err)
+    assert fixed and fixed[1] == fixed[2] and fixed[1].startswith("pointmaze-") and fixed[1].endswith("-navigate-v0")
 
 
 def test_cli_help_lists_datasets(capsys: pytest.CaptureFixture, datagen_cli) -> None:

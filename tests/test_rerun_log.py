@@ -361,15 +361,21 @@ def test_a_viewer_that_never_answers_neither_hangs_close_nor_the_exit(tmp_path):
     assert out["closed"] is not None and out["closed"].startswith("rerun_mode connect: ")
 
 
-@pytest.mark.parametrize("fsize, stall, failure", [
-    (1000, 1.0, " has not returned for over 1 s; "),  # rerun's save() or a log call hangs for good
-    (30000, 30.0, "writing {path} failed (RuntimeError: "),  # a periodic flush finds the dead file writer
+STUCK, DEAD_WRITER = " has not returned for over 1 s; ", "writing {path} failed (RuntimeError: "
+
+
+@pytest.mark.parametrize("fsize, stall, failures", [
+    # rerun's save() or a log call hangs for good; on a loaded machine the periodic flush may see the dead
+    # writer first: either is the same failure, reported
+    (1000, 1.0, (STUCK, DEAD_WRITER)),
+    (30000, 30.0, (DEAD_WRITER,)),  # a periodic flush finds the dead file writer
 ], ids=["full-at-open", "fills-while-running"])
-def test_a_full_disk_is_reported_while_running_and_close_returns(tmp_path, fsize, stall, failure):
+def test_a_full_disk_is_reported_while_running_and_close_returns(tmp_path, fsize, stall, failures):
     path = tmp_path / "node.rrd"
     out = _run_recorder("save", str(path), fsize=fsize, stall=stall)
     assert out["running"] is not None and out["closed"] == out["running"]  # seen before close(), for /diagnostics
-    assert out["running"].startswith("rerun_mode save: ") and failure.format(path=path) in out["running"]
+    assert out["running"].startswith("rerun_mode save: ")
+    assert any(f.format(path=path) in out["running"] for f in failures), out["running"]
     assert f"KiB free in {tmp_path}: free space or give another rerun_path; logging stopped" in out["running"]
 
 

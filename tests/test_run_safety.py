@@ -57,11 +57,27 @@ def one_line(err: str) -> str:
 
 # ---- 1. non-finite training ---------------------------------------------------------------------
 
-def test_diverging_training_fails_with_one_line_and_exports_nothing(tiny_pointmaze, tmp_path, capsys):
+def test_diverging_training_fails_with_one_line_and_exports_nothing(tiny_pointmaze, tmp_path, capsys, monkeypatch):
+    from coghp_core.agents.coghp import CoGHPAgent
+
+    real_update, calls = CoGHPAgent.update, []
+
+    def blows_up_at_step_2(self, batch):  # what a far too large learning rate does (the config refuses one now)
+        info = real_update(self, batch)
+        calls.append(1)
+        if len(calls) == 2:
+            with torch.no_grad():
+                for module in self.modules().values():
+                    for p in module.parameters():
+                        p.fill_(float("nan"))
+            info = {k: torch.full_like(v, float("nan")) if isinstance(v, torch.Tensor) else v for k, v in info.items()}
+        return info
+
+    monkeypatch.setattr(CoGHPAgent, "update", blows_up_at_step_2)
     run = tmp_path / "run"
     code, err = run_cli(capsys, "train", "--env", ENV, "--steps", "20", "--dataset-dir", str(tiny_pointmaze),
                         "--out", str(run), "--threads", "1", "--precision", "fp32", "--no-tensorboard",
-                        "--log-every", "5", "--ckpt-every", "2", *SETS, "--set", "lr=1000")
+                        "--log-every", "5", "--ckpt-every", "2", *SETS)
     line = one_line(err)
     assert code == 2 and "non-finite at step 2 " in line and "no checkpoint was saved" in line
     assert not (run / "checkpoint.pt").exists()
