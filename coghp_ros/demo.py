@@ -226,7 +226,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             with open(policy_log, "w") as plog, open(sim_log, "w") as slog:
                 policy = subprocess.Popen(
-                    [executable("policy_node"), "--ros-args", "-p", f"policy_path:={policy_dir}"],
+                    [executable("policy_node"), "--ros-args", "-p", f"policy_path:={policy_dir}",
+                     # lockstep: the simulation waits for each action, so a slow step (a camera frame) is a
+                     # pause by design, not stale input; the demo's own stall check ends a loop that hangs
+                     "-p", "command_timeout:=0.0"],
                     stdout=plog, stderr=subprocess.STDOUT, **popen)
                 procs.append(policy)
                 params = dict(env=env_name, task_id=-1, episodes=args.episodes, mode="lockstep", seed=args.seed,
