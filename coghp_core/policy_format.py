@@ -152,46 +152,39 @@ def read_meta(path: str | Path) -> PolicyMeta:
 
 def read_policy(path: str | Path) -> tuple[PolicyMeta, dict[str, torch.Tensor]]:
     """(meta, weights) of a policy directory, after the checksum and a finiteness check."""
+    meta = read_meta(path)
+    state = _checked_tensors(Path(path) / WEIGHTS_NAME, meta.weights_sha256,
+                             "weights ({bad}): the run diverged; retrain it")
+    return meta, state
+
+
+def _checked_tensors(file: Path, sha256: str, non_finite: str) -> dict[str, torch.Tensor]:
+    """The tensors of a safetensors file whose SHA-256 is `sha256`; one-line CheckpointErrors otherwise."""
     from safetensors import SafetensorError
     from safetensors.torch import load as safetensors_load
 
-    meta = read_meta(path)
-    weights_path = Path(path) / WEIGHTS_NAME
-    data = weights_path.read_bytes()
-    if hashlib.sha256(data).hexdigest() != meta.weights_sha256:
-        raise CheckpointError(f"{weights_path} does not match the SHA-256 recorded in {META_NAME} (damaged or "
+    data = file.read_bytes()
+    if hashlib.sha256(data).hexdigest() != sha256:
+        raise CheckpointError(f"{file} does not match the SHA-256 recorded in {META_NAME} (damaged or "
                               "partly copied): copy the policy again or re-export it")
     try:
-        state = safetensors_load(data)
+        tensors = safetensors_load(data)
     except (SafetensorError, ValueError) as exc:
-        raise CheckpointError(f"{weights_path} is corrupt or truncated ({exc}); re-export the policy") from None
-    bad = non_finite_tensor(state)
+        raise CheckpointError(f"{file} is corrupt or truncated ({exc}); re-export the policy") from None
+    bad = non_finite_tensor(tensors)
     if bad:
-        raise CheckpointError(f"{weights_path} holds NaN or inf weights ({bad}): the run diverged; retrain it")
-    return meta, state
+        raise CheckpointError(f"{file} holds NaN or inf " + non_finite.format(bad=bad))
+    return tensors
 
 
 def read_warm_start(path: str | Path) -> tuple[PolicyMeta, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """(meta, acting weights, warm-start tensors in fp32) of a policy directory exported with them."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load as safetensors_load
-
     meta, state = read_policy(path)
     warm_path = Path(path) / WARM_NAME
     if not meta.warm_start_sha256 or not warm_path.is_file():
         raise CheckpointError(f"{path} has no {WARM_NAME} (exported before warm starts existed): export its run "
                               "again with `coghp export RUN --out DIR`, or train from scratch")
-    data = warm_path.read_bytes()
-    if hashlib.sha256(data).hexdigest() != meta.warm_start_sha256:
-        raise CheckpointError(f"{warm_path} does not match the SHA-256 recorded in {META_NAME} (damaged or "
-                              "partly copied): copy the policy again or re-export it")
-    try:
-        warm = safetensors_load(data)
-    except (SafetensorError, ValueError) as exc:
-        raise CheckpointError(f"{warm_path} is corrupt or truncated ({exc}); re-export the policy") from None
-    bad = non_finite_tensor(warm)
-    if bad:
-        raise CheckpointError(f"{warm_path} holds NaN or inf values ({bad}): re-export the policy from its run")
+    warm = _checked_tensors(warm_path, meta.warm_start_sha256, "values ({bad}): re-export the policy from its run")
     return meta, state, {k: v.float() if v.is_floating_point() else v for k, v in warm.items()}
 
 
