@@ -37,7 +37,8 @@ def test_policy_loads_by_name_from_another_folder(tmp_path, monkeypatch):
 def test_eval_takes_a_shipped_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     source = load_evaluable("cube-single-noisy")
-    assert source.env_name == "cube-single-noisy-v0" and source.step == 32736
+    recorded = json.loads((REPO / "policies" / "cube-single-noisy" / "policy.json").read_text())["training_step"]
+    assert source.env_name == "cube-single-noisy-v0" and source.step == recorded
 
 
 def test_a_missing_path_does_not_exist_and_names_what_would_load(tmp_path, monkeypatch):
