@@ -18,6 +18,7 @@ from coghp_core.errors import CheckpointError
 
 FORMAT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.pt"
+BEST_NAME = "best.pt"  # the checkpoint of the best periodic evaluation, same format
 REQUIRED_KEYS = ("format_version", "agent", "env_name", "config", "obs_dim", "action_dim", "state", "step")
 
 

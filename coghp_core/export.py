@@ -148,7 +148,8 @@ def measured_success(run_dir: Path, step: int) -> dict[str, Any] | None:
     return None
 
 
-def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path, record: dict[str, Any]) -> str:
+def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path, record: dict[str, Any],
+                chosen: str = "") -> str:
     """README.md of a policy directory: what it is, how it was made and how well it did, every fact read
     from the checkpoint and the run's own config.json (`record`), so the card cannot drift from the run."""
     prov, spec = meta.provenance, record.get("spec", {})
@@ -169,9 +170,11 @@ def policy_card(meta: PolicyMeta, success: dict[str, Any] | None, out: Path, rec
              f"- seed: {spec.get('seed', 'unknown')}",
              f"- dataset: {dataset}",
              *([f"- warm-started from {warm['policy']} at step {warm['step']}"] if warm else []),
+             *([f"- chosen: {chosen}"] if chosen else []),
              f"- training commit: {meta.training_commit}", ""]
     if success:
-        episodes = f", {success['episodes']} episode(s) per task" if success["episodes"] else ""
+        count = success["episodes"] or (spec.get("eval_episodes") if success["source"] == "eval.csv" else None)
+        episodes = f", {count} episode(s) per task" if count else ""
         lines += [f"Measured success at step {meta.training_step} ({success['source']}{episodes}):", "",
                   "| task | success |", "|---|---|"]
         lines += [f"| {t} | {100 * v:.1f} % |" for t, v in sorted(success["tasks"].items())]
@@ -215,7 +218,10 @@ def export(run_path: str | Path, out_dir: str | Path) -> Path:
         provenance={"preset": spec.get("preset", "unknown"), "train_command": train_command(spec) if spec else "",
                     "export_command": f"coghp export {shlex.quote(str(run_path))} --out {shlex.quote(str(out))}"})
     run_dir = Path(run_path) if Path(run_path).is_dir() else Path(run_path).parent
-    card = policy_card(meta, measured_success(run_dir, meta.training_step), out, record)
+    chosen = (f"the best of the run's periodic evaluations (every {spec.get('eval_every', '?')} steps, "
+              f"{spec.get('eval_episodes', '?')} episodes per task) of a run with a budget of "
+              f"{spec.get('steps', '?')} steps" if "best_overall" in payload else "")
+    card = policy_card(meta, measured_success(run_dir, meta.training_step), out, record, chosen)
     name = payload["agent"]
     return write_policy(out, meta, acting_state(agent, name), card, warm_start_state(agent, name))
 

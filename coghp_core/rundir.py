@@ -1,6 +1,6 @@
 """A training run's directory: which files make a run, one writer at a time, and the logs it appends.
 
-A run is RUN/config.json, checkpoint.pt, metrics.csv, eval.csv and TensorBoard event files. Only
+A run is RUN/config.json, checkpoint.pt, best.pt, metrics.csv, eval.csv and TensorBoard event files. Only
 those count: a folder that holds other files (a bench cell's log) is still free for a new run.
 `RunLock` is an advisory `flock` on RUN/.lock that records the holder's pid; the kernel drops it
 when the holder dies (even by kill -9), so a stale lock never blocks a resume.
@@ -16,7 +16,7 @@ from pathlib import Path
 from coghp_core.checkpoint import atomic_write_text
 from coghp_core.errors import RunError
 
-RUN_FILES = ("config.json", "checkpoint.pt", "metrics.csv", "eval.csv")
+RUN_FILES = ("config.json", "checkpoint.pt", "best.pt", "metrics.csv", "eval.csv")
 EVENTS_GLOB = "events.out.tfevents.*"
 LOCK_NAME = ".lock"
 

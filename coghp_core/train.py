@@ -36,7 +36,7 @@ from tqdm import tqdm
 from coghp_core import config as typed_config
 from coghp_core import presets
 from coghp_core.agents import AGENTS, entry_for_config, get_agent
-from coghp_core.checkpoint import (CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint, non_finite_tensor,
+from coghp_core.checkpoint import (BEST_NAME, CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint, non_finite_tensor,
                                    save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler
 from coghp_core.env_names import check_env_name
@@ -448,6 +448,7 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
     guard = FiniteGuard(agent.device)
     governor = ThreadGovernor(available_cpus()) if not spec.threads and agent.device.type == "cpu" else None
     last_good = agent.step if resumed else None
+    best = best_evaluated(run) if resumed else None
 
     def diverged(step: int, what: str) -> TrainingDiverged:
         kept = (f"the last good checkpoint (step {last_good}) is kept in {run}" if last_good is not None
@@ -470,6 +471,16 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
                                                                   elapsed))
         last_good = agent.step
 
+    def evaluate_now() -> None:
+        nonlocal best
+        overall = run_periodic_eval(agent, spec, evals, writer)
+        if best is None or overall > best:  # ties keep the earlier step
+            state = agent.state_dict()
+            save_checkpoint(run / BEST_NAME, dict(checkpoint_payload(spec.agent, spec.env_name, agent, state, np_rng,
+                                                                     elapsed), best_overall=overall))
+            evals.flush()  # its row, so that an export of best.pt right away finds its success
+            best = overall
+
     precision = f" [{cfg.precision}]" if hasattr(cfg, "precision") else ""
     bar = tqdm(total=spec.steps, initial=agent.step, desc=f"train {spec.agent} {spec.env_name}{precision}",
                disable=not show_progress, dynamic_ncols=True, unit="step")  # shows step/s and the ETA
@@ -477,7 +488,7 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
     try:
         with StopFlag() as flag:
             if resumed and spec.eval_every and agent.step % spec.eval_every == 0 and evals.last_step != agent.step:
-                run_periodic_eval(agent, spec, evals, writer)  # the one a failed evaluation left undone (below)
+                evaluate_now()  # the one a failed evaluation left undone (below)
             while agent.step < spec.steps and not flag.stop:
                 t0 = time.perf_counter()
                 info = agent.update(sampler.sample(cfg.batch_size, np_rng))
@@ -507,7 +518,7 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
                                      for k, v in info.items() if k.endswith("loss")})
                 if spec.eval_every and agent.step % spec.eval_every == 0:
                     try:
-                        run_periodic_eval(agent, spec, evals, writer)
+                        evaluate_now()
                     except Exception:
                         checkpoint()  # the updates are sound: keep them, and a resume evaluates this step first
                         raise
@@ -526,7 +537,14 @@ def _loop(spec: TrainSpec, run: Path, agent, np_rng: np.random.Generator, elapse
     return run
 
 
-def run_periodic_eval(agent, spec: TrainSpec, log: MetricsLog, writer) -> None:
+def best_evaluated(run: Path) -> float | None:
+    """The success rate of RUN/best.pt (the best periodic evaluation so far), or None if there is none yet."""
+    if not (run / BEST_NAME).exists():
+        return None
+    return float(load_checkpoint(run / BEST_NAME).get("best_overall", -1.0))
+
+
+def run_periodic_eval(agent, spec: TrainSpec, log: MetricsLog, writer) -> float:
     from coghp_core.evaluate import evaluate
 
     result = evaluate(agent, spec.env_name, episodes=spec.eval_episodes, seed=spec.seed, show_progress=False)
@@ -537,6 +555,7 @@ def run_periodic_eval(agent, spec: TrainSpec, log: MetricsLog, writer) -> None:
         for key, value in tasks.items():
             writer.add_scalar(f"eval/{key}", value, agent.step)
         writer.flush()
+    return float(result["overall"])
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -559,7 +578,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace the run already in --out (without it, an existing run is never touched)")
     p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
     p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
-    p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off)")
+    p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off); the best-evaluated step "
+                   "is kept as RUN/best.pt (export it with: coghp export RUN/best.pt --out POLICY_DIR)")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
     p.add_argument("--threads", type=int, help="torch CPU threads; 0 (the default) measures and follows the "
                    "machine's load, switching between all cores and one as other work comes and goes (not "
