@@ -10,6 +10,7 @@ import sys
 from coghp_core import __version__
 from coghp_core.env_names import env_name_problem, suggest_env_name
 from coghp_core.errors import CoGHPError, ConfigError
+from coghp_core.parent_death import stop_with_parent
 
 # subcommand -> module that defines `add_arguments(parser)` and `run(args) -> int`.
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
@@ -74,6 +75,7 @@ def check_env_arguments(args: argparse.Namespace, argv: list[str]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    stop_with_parent()  # a bench cell's process ends with its bench, before the seconds of importing torch
     argv = sys.argv[1:] if argv is None else argv
     selected = next((a for a in argv if a in SUBCOMMANDS), None)
     try:  # building the parser imports the command's module (torch): seconds in which Ctrl-C may come

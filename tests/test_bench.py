@@ -191,6 +191,71 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
     assert "--resume" in bench.cell_commands(first, out)[0]
 
 
+def _running(pid: int) -> bool:
+    """Whether `pid` runs (a zombie waiting for its reaper has ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_killed_bench_takes_its_cells_training_with_it_and_the_cell_resumes(tiny_pointmaze, tmp_path):
+    """kill -9 of the bench alone (no handler of its own runs): the kernel tells the cell's `coghp train`,
+    which checkpoints and exits within seconds instead of running on as an orphan that holds the run's lock;
+    the same suite then resumes the cell to its end."""
+    from coghp_core.checkpoint import load_checkpoint
+
+    text = suite_text(tiny_pointmaze, steps=1_000_000).split('[[methods]]\nlabel = "HIQL"')[0]
+    text = text.replace("ckpt_every = 2", "ckpt_every = 50").replace("curve_every = 4", "curve_every = 0")
+    suite_path, out = tmp_path / "s.toml", tmp_path / "out"
+    suite_path.write_text(text)
+    (cell,) = bench.cells(bench.load_suite(suite_path))
+    run = cell.run_dir(out)
+    bench_proc = subprocess.Popen([sys.executable, "-m", "coghp_core.cli", "bench", "--suite", str(suite_path),
+                                   "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    train_pid = None
+    try:
+        while not (run / "metrics.csv").exists():  # training has taken its first steps
+            assert bench_proc.poll() is None, (run / "log.txt").read_text()
+            time.sleep(0.2)
+        train_pid = int((run / ".lock").read_text())
+        bench_proc.kill()
+        bench_proc.wait()
+        deadline = time.monotonic() + 10
+        while _running(train_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _running(train_pid), "the cell's coghp train outlived its bench"
+    finally:
+        for pid in (bench_proc.pid, train_pid):
+            with contextlib.suppress(ProcessLookupError, TypeError):
+                os.kill(pid, signal.SIGKILL)
+    step = load_checkpoint(run)["step"]
+    assert 0 < step < 1_000_000
+    assert f"stopped at step {step}; checkpoint saved" in (run / "log.txt").read_text()  # its SIGTERM path
+
+    # Both locks are free: the same suite, its budget set just past the checkpoint, resumes the cell and ends it.
+    suite_path.write_text(text.replace("steps = 1000000", f"steps = {step + 2}"))
+    assert cli(["bench", "--suite", str(suite_path), "--out", str(out)]) == 0
+    assert json.loads(cell.result_path(out).read_text())["step"] == step + 2
+    assert f"train --resume {run}" in (run / "log.txt").read_text()
+
+
+def test_a_cell_process_whose_bench_died_before_it_started_ends_at_once():
+    """The race PR_SET_PDEATHSIG leaves: the bench died between starting the child and the child's prctl,
+    so the child already has another parent. It ends by SIGTERM before doing anything."""
+    from coghp_core.parent_death import PARENT_PID_ENV
+
+    cmd = [sys.executable, "-m", "coghp_core.cli", "--version"]
+    orphan = dict(os.environ, **{PARENT_PID_ENV: str(os.getppid())})  # a process that is not the child's parent
+    gone = subprocess.run(cmd, env=orphan, capture_output=True, text=True, timeout=120)
+    assert gone.returncode == -signal.SIGTERM and gone.stdout == "", gone
+    alive = subprocess.run(cmd, env=dict(os.environ, **{PARENT_PID_ENV: str(os.getpid())}), capture_output=True,
+                           text=True, timeout=120)
+    assert alive.returncode == 0 and alive.stdout.strip(), alive
+
+
 def test_a_cell_running_in_another_bench_is_skipped_not_wiped(tmp_path, monkeypatch, capsys):
     """Two `coghp bench` processes on one suite share its cells: the second skips a locked cell and
     leaves its (not yet resumable) run directory alone, and runs the free one."""

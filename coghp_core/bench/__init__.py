@@ -14,7 +14,8 @@ ADDRESS; the workers must see the same file system and repository). A cell is fi
 resumes from its checkpoint (`coghp train --resume`); a larger `steps` resumes the runs to the new
 budget, a smaller one is refused by `coghp train`, and a run directory with a checkpoint is never
 deleted. Ctrl-C or SIGTERM stops the running cells at their next update with a checkpoint and
-starts no other (exit 130 or 143). Each cell is locked while it runs, so a
+starts no other (exit 130 or 143); a bench killed outright (kill -9) takes its cells' processes with it,
+the training ones at their next update with a checkpoint (Linux). Each cell is locked while it runs, so a
 second `coghp bench` on the same suite (another core freed up) skips the cells the first is running.
 Cells train in fp32 unless the method's overrides set `precision` (not `coghp train`'s
 machine-dependent auto), so results do not depend on the CPU that ran them. After the grid,

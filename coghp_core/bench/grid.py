@@ -4,7 +4,8 @@
 SIGINT or SIGTERM during a local grid (Ctrl-C, or a kill of the bench alone) reaches each running
 child once (they run in their own sessions, so a terminal's Ctrl-C is not delivered twice, which
 would make `coghp train` give up without its checkpoint); the children stop at their next update
-with a checkpoint, no further cell or process starts, and the grid raises `Interrupted`.
+with a checkpoint, no further cell or process starts, and the grid raises `Interrupted`. A bench that
+dies without its handler (kill -9) takes the children with it: each gets SIGTERM (`parent_death`).
 A run directory holding a checkpoint is never deleted: a cell whose training spec changed (other
 than its `steps`, which resume extends) refuses with a one-line error instead."""
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 from coghp_core.bench.suite import Cell, Suite, cells, finished, slug, train_key
 from coghp_core.checkpoint import atomic_write_text, write_json
 from coghp_core.errors import ConfigError, Interrupted, RunError
+from coghp_core.parent_death import child_env
 from coghp_core.rundir import RunLock
 
 CELL_LOCK_SUFFIX = ".cell.lock"
@@ -124,6 +126,9 @@ class GridStop:
 
     def run(self, cmd: list[str], **kwargs) -> int:
         """`subprocess.run(cmd).returncode` in the child's own session, unless a signal came first."""
+        # The child asks for SIGTERM at this process's death (a kill -9 the handler never sees). Linux sends
+        # it when the forking thread ends: this thread waits for the child, so only the process's death does.
+        kwargs["env"] = child_env(kwargs.get("env", os.environ))
         with self._lock:  # no child starts after the handler has signalled the running ones
             if self.signum:
                 raise CellStopped("stopped by a signal")
