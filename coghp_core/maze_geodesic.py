@@ -8,7 +8,12 @@ value and by the oracle-critic ablation (coghp_core/agents/coghp_oracle.py).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
 
 
 class MazeGeodesic:
@@ -50,7 +55,8 @@ class MazeGeodesic:
         return np.linalg.norm(xy - self.next_xy[gi, gj, i, j], axis=-1) + self.unit * self.cells_left[gi, gj, i, j]
 
 
-def reference_value(distance: np.ndarray, speed: float, discount: float) -> np.ndarray:
+def reference_value(distance: np.ndarray | torch.Tensor, speed: float, discount: float) -> np.ndarray | torch.Tensor:
     """-(1 - discount^n) / (1 - discount), n = distance / speed steps: the value of walking the oracle's path
-    at `speed` units per step with reward -1 per step until the goal."""
-    return -(1 - discount ** (np.asarray(distance) / speed)) / (1 - discount)
+    at `speed` units per step with reward -1 per step until the goal (for a numpy array or a torch tensor:
+    coghp-qd applies it to its learned distance in steps, speed 1)."""
+    return -(1 - discount ** (distance / speed)) / (1 - discount)

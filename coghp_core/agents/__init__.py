@@ -14,6 +14,7 @@ import numpy as np
 
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
 from coghp_core.agents.coghp_oracle import CoGHPOracleAgent, CoGHPOracleConfig
+from coghp_core.agents.coghp_quasimetric import CoGHPQDAgent, CoGHPQDConfig
 from coghp_core.agents.coghp_separate import CoGHPSeparateAgent, CoGHPSeparateConfig
 from coghp_core.agents.crl import CRLAgent, CRLConfig
 from coghp_core.agents.gcbc import GCBCAgent, GCBCConfig
@@ -43,6 +44,8 @@ AGENTS: dict[str, AgentEntry] = {
     "coghp-separate": AgentEntry(CoGHPSeparateAgent, CoGHPSeparateConfig, goal_sampler, True, "coghp"),  # ablation
     # Diagnostic: subgoal weights from the maze's BFS oracle (the branch-stall issue); acts as "coghp" does.
     "coghp-oracle": AgentEntry(CoGHPOracleAgent, CoGHPOracleConfig, goal_sampler, True, "coghp"),
+    # Beyond the paper: subgoal weights from a learned quasimetric distance (QRL's IQE), CoGHP's value kept.
+    "coghp-qd": AgentEntry(CoGHPQDAgent, CoGHPQDConfig, goal_sampler, True, "coghp"),
     # Baselines (OGBench's algorithms): coghp_core/agents/<name>.py
     "gcbc": AgentEntry(GCBCAgent, GCBCConfig, goal_sampler, False, "ogbench"),
     "gcivl": AgentEntry(GCIVLAgent, GCIVLConfig, goal_sampler, False, "ogbench"),

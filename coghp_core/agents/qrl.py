@@ -48,13 +48,39 @@ class QRLConfig(ConfigMixin):
 
 
 class QuasimetricValue(nn.Module):
-    def __init__(self, obs_dim: int, hidden_dims, latent_dim: int, dim_per_component: int):
+    """d(s, g) = IQE(phi(s), phi(g))."""
+
+    def __init__(self, obs_dim: int, hidden_dims, latent_dim: int, dim_per_component: int, gelu: str = "tanh"):
         super().__init__()
-        self.phi = MLP(obs_dim, hidden_dims, latent_dim)
+        self.phi = MLP(obs_dim, hidden_dims, latent_dim, gelu=gelu)
         self.iqe = IQE(dim_per_component)
 
     def forward(self, s: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
         return self.iqe(self.phi(s), self.phi(g))
+
+
+class LogScalar(nn.Module):
+    """A positive scalar exp(log_value), log_value starting at log(1) = 0."""
+
+    def __init__(self):
+        super().__init__()
+        self.log_value = nn.Parameter(torch.zeros(()))
+
+    def forward(self) -> torch.Tensor:
+        return self.log_value.exp()
+
+
+def quasimetric_losses(iqe: IQE, lam: torch.Tensor, z: torch.Tensor, z_next: torch.Tensor, z_goal: torch.Tensor,
+                       eps: float) -> tuple[torch.Tensor, ...]:
+    """(L_d, L_lam, d(s, g), d(s, s')) from the latents of s, s' and g: QRL's distance objective and its dual
+    step (the module doc's formulas); coghp-qd trains its subgoal critic with it too."""
+    d_neg = iqe(z, z_goal)
+    d_pos = iqe(z, z_next)
+    d_neg_loss = (100.0 * nn.functional.softplus(5.0 - d_neg / 100.0)).mean()
+    d_pos_loss = nn.functional.relu(d_pos - 1.0).square().mean()
+    v_loss = d_neg_loss + d_pos_loss * lam.detach()
+    lam_loss = lam * (eps - d_pos_loss.detach())
+    return v_loss, lam_loss, d_neg, d_pos
 
 
 class QRLAgent(BaselineAgent):
@@ -65,7 +91,7 @@ class QRLAgent(BaselineAgent):
         self.nets["value"] = QuasimetricValue(o, cfg.value_hidden_dims, cfg.latent_dim, cfg.dim_per_component)
         self.nets["dynamics"] = MLP(cfg.latent_dim + a, cfg.value_hidden_dims, cfg.latent_dim)
         self.nets["actor"] = GCActor(2 * o, cfg.actor_hidden_dims, a)
-        self.nets["lam"] = _LogScalar()
+        self.nets["lam"] = LogScalar()
 
     def predict_next(self, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         return z + self.nets["dynamics"](torch.cat([z, actions], dim=-1))
@@ -73,16 +99,11 @@ class QRLAgent(BaselineAgent):
     def losses(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         cfg, value = self.cfg, self.nets["value"]
         obs, nxt = b["observations"], b["next_observations"]
-        # Value and dual variable.
-        d_neg = value(obs, b["value_goals"])
-        d_pos = value(obs, nxt)
+        # Value and dual variable (phi once over s, s' and g).
+        z, z_next, z_goal = value.phi(torch.cat([obs, nxt, b["value_goals"]])).chunk(3)
         lam = self.nets["lam"]()
-        d_neg_loss = (100.0 * nn.functional.softplus(5.0 - d_neg / 100.0)).mean()
-        d_pos_loss = nn.functional.relu(d_pos - 1.0).square().mean()
-        v_loss = d_neg_loss + d_pos_loss * lam.detach()
-        lam_loss = lam * (cfg.eps - d_pos_loss.detach())
+        v_loss, lam_loss, d_neg, d_pos = quasimetric_losses(value.iqe, lam, z, z_next, z_goal, cfg.eps)
         # Latent dynamics.
-        z, z_next = value.phi(obs), value.phi(nxt)
         z_pred = self.predict_next(z, b["actions"])
         dyn_loss = (value.iqe(z_next, z_pred) + value.iqe(z_pred, z_next)).mean() / 2
         # Actor through the frozen value and dynamics.
@@ -102,13 +123,3 @@ class QRLAgent(BaselineAgent):
             generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         return self.flat_output(sample_gaussian(self.nets["actor"](obs, goals), temperature, generator))
 
-
-class _LogScalar(nn.Module):
-    """A positive scalar exp(log_value), log_value starting at log(1) = 0."""
-
-    def __init__(self):
-        super().__init__()
-        self.log_value = nn.Parameter(torch.zeros(()))
-
-    def forward(self) -> torch.Tensor:
-        return self.log_value.exp()

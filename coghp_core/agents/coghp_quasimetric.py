@@ -1,0 +1,112 @@
+"""CoGHP with a learned quasimetric subgoal critic (`coghp-qd`; beyond the paper, the branch-stall issue).
+
+CoGHP's learned value ranks the dead end of pointmaze-medium's task 4 above its only exit, and swapping
+in the maze's BFS oracle as the subgoal critic (coghp-oracle) fixes the task. This agent learns that
+critic instead of reading the maze: a quasimetric distance d(s, g) = IQE(psi(s), psi(g)), QRL's value
+network with its own encoder psi, trained with QRL's objective (coghp_core/agents/qrl.py):
+
+    L_d   = E[100 softplus(5 - d(s, g) / 100)] + sg(lambda) * E[relu(d(s, s') - 1)^2]   g: random dataset states
+    L_lam = lambda * (eps - sg(E[relu(d(s, s') - 1)^2]))                               dual ascent, lambda = exp(.)
+
+Maximising d under the one-step constraints makes d a shortest-path step count, and the triangle
+inequality d(s, g) <= d(s, exit) + d(exit, g) holds by construction, so no dead end can be ranked
+above its only exit. The subgoal advantage is
+
+    A^h = V_d(s_i, g) - V_d(s, g),   V_d = -(1 - gamma^d) / (1 - gamma),
+
+the value of walking d steps at reward -1 (coghp-oracle's formula with the learned step count in place of
+the oracle's). Its sign is that of d(s, g) - d(s_i, g), so it ranks the subgoals exactly as the
+undiscounted progress does; the discounted scale keeps A^h on the value's scale that beta = 3 and the
+clip at 100 were chosen for (undiscounted, 25 steps of progress would put every forward subgoal at the
+clip), and makes a run directly comparable with the oracle cell.
+
+Everything else is CoGHP's: the value and phi (e_g, the subgoal latents, A^l = V(s', s_1) - V(s, s_1)),
+the policy, decoder and losses. The distance is stepped in the value step, with its own Adam, after
+CoGHP's value; it draws no random numbers (its random goals are the batch's own states, shifted by
+one row) and is built after every CoGHP network, so under the alternating update the value, its target
+and its optimiser are bit for bit those of a `coghp` run with the same seed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
+from coghp_core.agents.qrl import LogScalar, QuasimetricValue, quasimetric_losses
+from coghp_core.errors import ConfigError
+from coghp_core.maze_geodesic import reference_value
+
+
+@dataclass
+class CoGHPQDConfig(CoGHPConfig):
+    # The distance network: OGBench's QRL sizes (3x512 MLP, 512-wide latent in IQE components of 8).
+    distance_hidden_dims: tuple[int, ...] = (512, 512, 512)
+    distance_latent_dim: int = 512
+    distance_dim_per_component: int = 8
+    distance_eps: float = 0.05  # QRL's margin of the one-step constraint E[relu(d(s, s') - 1)^2] <= eps
+
+    def validate(self) -> "CoGHPQDConfig":
+        super().validate()
+        if self.distance_latent_dim % self.distance_dim_per_component:
+            raise ConfigError(f"distance_latent_dim {self.distance_latent_dim} must be a multiple of "
+                              f"distance_dim_per_component {self.distance_dim_per_component}")
+        if self.update_scheme != "alternating":
+            raise ConfigError("coghp-qd trains its distance in the alternating update's value step; "
+                              f"update_scheme={self.update_scheme!r} has none (use --preset paper)")
+        return self
+
+
+class CoGHPQDAgent(CoGHPAgent):
+    name = "coghp-qd"
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: CoGHPQDConfig, device: str | torch.device = "cpu",
+                 seed: int = 0):
+        super().__init__(obs_dim, action_dim, cfg, device, seed)  # seeds torch, then builds CoGHP's networks
+        self.distance = QuasimetricValue(obs_dim, cfg.distance_hidden_dims, cfg.distance_latent_dim,
+                                         cfg.distance_dim_per_component, gelu=cfg.gelu).to(self.device)
+        self.distance_lam = LogScalar().to(self.device)
+        self.optimizers["distance"] = torch.optim.Adam([*self.distance.parameters(), *self.distance_lam.parameters()],
+                                                       lr=cfg.lr, fused=True)
+
+    def subgoal_critic(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """V_d(s, g) = -(1 - gamma^d(s, g)) / (1 - gamma) for (N, obs) states and goals."""
+        return reference_value(self.distance(states, goals), 1.0, self.cfg.discount)
+
+    def distance_step(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One Adam step on QRL's distance objective and its dual variable, in fp32 whatever the precision:
+        the constraint d(s, s') <= 1 needs a resolution well below one step at distances of a few hundred."""
+        z, z_next = self.distance.phi(torch.cat([b["observations"], b["next_observations"]])).chunk(2)
+        # The batch's states are i.i.d. dataset states, so each row's neighbour is an independent random goal:
+        # QRL's goals without drawing from the sampler's generator (which stays exactly coghp's), and without
+        # a third pass of psi.
+        lam = self.distance_lam()
+        d_loss, lam_loss, d_random, d_step = quasimetric_losses(self.distance.iqe, lam, z, z_next, z.roll(1, dims=0),
+                                                                self.cfg.distance_eps)
+        opt = self.optimizers["distance"]
+        opt.zero_grad(set_to_none=True)
+        (d_loss + lam_loss).backward()
+        opt.step()
+        return {"distance/loss": d_loss.detach(), "distance/d_random": d_random.detach().mean(),
+                "distance/d_step": d_step.detach().mean(), "distance/lam": lam.detach()}
+
+    def value_step(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """CoGHP's value step, then the distance's: both critics are fixed during the policy step."""
+        info = super().value_step(b)
+        info.update(self.distance_step(b))
+        return info
+
+    @torch.no_grad()
+    def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
+                   phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A^h from the distance (B, H) far->near; A^l from the learned value, as in CoGHP."""
+        obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
+        bsz, h = targets.shape[:2]
+        v = self.subgoal_critic(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
+                                torch.cat([goals, goals.repeat_interleave(h, 0)]))
+        adv_l = super().advantages(b, phi_goal, phi_near)[1]
+        return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
+
+    def modules(self) -> dict[str, nn.Module]:
+        return {**super().modules(), "distance": self.distance, "distance_lam": self.distance_lam}
