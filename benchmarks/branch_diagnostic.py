@@ -18,6 +18,9 @@ H2  what the subgoal head sees of the goal: cosine similarity of e_g = phi([s; g
     z_1 points to for each of a fixed set of goals.
 H3  phi's geometry: distance between the two modes' mean target latents against their spread, and
     z_1 written as a * (toward mode) + b * (away mode) by least squares (a ~ b: a blend).
+For a run whose subgoal weights come from a critic of its own beside the value (coghp-qd: V_d from its
+learned quasimetric distance d), H1 once more under that critic, with d along the path and issue 32's
+gate: the dead end ranks below the corridor and the corridor gets >= 90 % of the AWR weight.
 With --episodes N, success from the task's start to each goal of the fixed set (N episodes each);
 with --trace, where one episode of the task goes (x, y every 50 steps).
 
@@ -123,6 +126,35 @@ def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path:
             "H1_value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, along)]}
 
 
+def critic_gate(modes: dict, min_share: float = 0.9) -> dict:
+    """Issue 32's gate at the task-4 start: the pairs into the dead end (away) rank below those into the corridor
+    (toward) by mean A^h, and the corridor gets at least `min_share` of the AWR weight."""
+    toward, away = modes["toward"], modes["away"]
+    ranked = bool(toward["pairs"] and away["pairs"] and toward["mean_adv"] > away["mean_adv"])
+    share = toward["weight_share"]
+    return {"dead_end_below_corridor": ranked, "corridor_share": share, "min_share": min_share,
+            "passes": ranked and share >= min_share}
+
+
+def critic_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
+                   goal_xy: np.ndarray) -> dict:
+    """H1 under the agent's own subgoal critic (coghp-qd's V_d), the weights its subgoal head is trained with:
+    per mode as for the value, V_d and the distance d (steps) along the path, and the gate."""
+    alpha, clip, _ = awr_settings(agent.cfg)
+
+    def ask(f, x: np.ndarray) -> np.ndarray:
+        goals = np.tile(goal_xy.astype(np.float32), (len(x), 1))
+        with torch.no_grad():
+            return f(torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(goals)).numpy()
+
+    adv = ask(agent.subgoal_critic, t) - ask(agent.subgoal_critic, s) if len(s) else np.zeros(0)
+    modes = mode_stats(adv, toward, alpha, clip)
+    pts = np.asarray(path)
+    return {"modes": modes, "gate": critic_gate(modes),
+            "value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, ask(agent.subgoal_critic, pts))],
+            "distance_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, ask(agent.distance, pts))]}
+
+
 def reference_ranking(maze, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
                       goal_xy: np.ndarray, speed: float, discount: float, alpha: float, clip: float) -> dict:
     """H1 under a reference value: -(1 - discount^n) / (1 - discount) for n = oracle path length / speed steps,
@@ -196,6 +228,8 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
     alpha, clip, latent_dim = awr_settings(cfg)
     out["H1_reference"] = reference_ranking(maze, s, t, toward, path, goal_xy, mean_speed(data), cfg.discount,
                                             alpha, clip)
+    if hasattr(agent, "subgoal_critic"):
+        out["H1_critic"] = critic_ranking(agent, s, t, toward, path, goal_xy)
 
     # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
     here = point[None].astype(np.float32)
@@ -258,6 +292,15 @@ def report(d: dict) -> str:
     lines.append(f"    reference (BFS path at the data's {ref['speed']:.3f} units/step): " + ", ".join(
         f"{name} A^h {m['mean_adv']:.3f}, share {m['weight_share'] * 100:.1f} %" for name, m in ref["modes"].items()
         if m["pairs"]) + "; V: " + ", ".join(f"{v:.1f}" for _, v in ref["value_along_path"]))
+    if "H1_critic" in d:
+        crit, gate = d["H1_critic"], d["H1_critic"]["gate"]
+        lines.append("    subgoal critic (learned distance): " + ", ".join(
+            f"{name} A^h {m['mean_adv']:.3f}, share {m['weight_share'] * 100:.1f} %"
+            for name, m in crit["modes"].items() if m["pairs"])
+            + "; d: " + ", ".join(f"{v:.0f}" for _, v in crit["distance_along_path"]))
+        lines.append(f"    gate: dead end below the corridor {'yes' if gate['dead_end_below_corridor'] else 'no'}, "
+                     f"corridor share {gate['corridor_share'] * 100:.1f} % (needs {gate['min_share'] * 100:.0f} %) "
+                     f"-> {'PASS' if gate['passes'] else 'FAIL'}")
     lines.append("H2  cos(e_g task goal, e_g cell): "
                  + ", ".join(f"{c} {v:.2f}" for c, v in d["H2_cos_task_goal_vs"].items()))
     lines.append("    z_1 = a toward + b away, per goal: "
@@ -279,7 +322,7 @@ def report(d: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP or HIQL run on a point maze)")
+    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP, coghp-qd or HIQL run on a point maze)")
     p.add_argument("--dataset-dir", default="data", help="where the run's dataset is")
     p.add_argument("--task", type=int, default=4, help="evaluation task whose start and goal are examined")
     p.add_argument("--point", type=float, nargs=2, default=(19.4, 18.0), help="the branch point x y")

@@ -12,6 +12,14 @@ is the task-4 failure at 25 k a budget the value has not reached yet?
     .venv/bin/python benchmarks/value_horizon.py --seed 0 --steps 100000 --dataset-dir data \\
         --out runs/value-horizon-s0
 
+With --agent coghp-qd the value step trains its learned distance d too, and the checks measure the
+critic its subgoals are weighted by, V_d = -(1 - gamma^d) / (1 - gamma), on the reference value's scale;
+--critic-only trains the distance alone (the value stays at its initialisation): issue 32's cheap gate,
+whose verdict branch_diagnostic.py prints for OUT.
+
+    .venv/bin/python benchmarks/value_horizon.py --agent coghp-qd --critic-only --seed 0 --steps 25000 \\
+        --check-every 2500 --dataset-dir data --out runs/distance-gate-s0
+
 OUT/checkpoint.pt is a `coghp train` checkpoint (untrained policy), so the diagnostic reads it and
 a rerun of the same command continues from it exactly; --from RUN starts from a training run's
 checkpoint instead (its value, target, value optimiser and batch RNG: the run's own value,
@@ -34,7 +42,7 @@ from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from branch_diagnostic import (  # noqa: E402
-    awr_settings, bfs_path, mean_speed, reference_ranking, split_pairs, value_ranking)
+    awr_settings, bfs_path, critic_ranking, mean_speed, reference_ranking, split_pairs, value_ranking)
 
 from coghp_core.agents import get_agent  # noqa: E402
 from coghp_core.checkpoint import CHECKPOINT_NAME, build_agent, load_checkpoint, save_checkpoint  # noqa: E402
@@ -66,15 +74,20 @@ def start_agent(out: Path, source: str | None, spec: TrainSpec, obs_dim: int, ac
 
 
 def check_row(agent, pairs, path, goal_xy: np.ndarray) -> dict[str, float]:
-    r = value_ranking(agent, *pairs, path, goal_xy)
-    modes = r["H1_modes"]
+    """H1 under the critic that weights the agent's subgoals: coghp-qd's V_d, or else the value."""
+    if hasattr(agent, "subgoal_critic"):
+        r = critic_ranking(agent, *pairs, path, goal_xy)
+        modes, along = r["modes"], r["value_along_path"]
+    else:
+        r = value_ranking(agent, *pairs, path, goal_xy)
+        modes, along = r["H1_modes"], r["H1_value_along_path"]
     if not (modes["toward"]["pairs"] and modes["away"]["pairs"]):
         raise ConfigError(f"the dataset has {modes['toward']['pairs']} pairs toward the goal and "
                           f"{modes['away']['pairs']} away from it near the point: pick a --point at a branch "
                           "or a larger --radius")
     row = {"step": agent.step, "toward_adv": round(modes["toward"]["mean_adv"], 4),
            "away_adv": round(modes["away"]["mean_adv"], 4), "toward_share": round(modes["toward"]["weight_share"], 4)}
-    row.update({f"v{i}": round(v, 3) for i, (_, v) in enumerate(r["H1_value_along_path"])})
+    row.update({f"v{i}": round(v, 3) for i, (_, v) in enumerate(along)})
     return row
 
 
@@ -115,11 +128,15 @@ def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: di
 def run(args: argparse.Namespace) -> Path:
     out = Path(args.out)
     torch.set_num_threads(args.threads)
-    spec = TrainSpec(env_name=args.env, agent="coghp", preset=args.preset, seed=args.seed, precision="fp32",
+    spec = TrainSpec(env_name=args.env, agent=args.agent, preset=args.preset, seed=args.seed, precision="fp32",
                      overrides=parse_overrides(args.set)).check()
     _, train_ds, _ = load_dataset(args.env, args.dataset_dir)
     agent, rng, elapsed = start_agent(out, args.source, spec, train_ds["observations"].shape[1],
                                       train_ds["actions"].shape[1])
+    if args.critic_only and not hasattr(agent, "distance_step"):
+        raise ConfigError(f"--critic-only trains coghp-qd's distance alone; {type(agent).name} has none "
+                          "(add --agent coghp-qd)")
+    step = agent.distance_step if args.critic_only else agent.value_step
     out.mkdir(parents=True, exist_ok=True)
     maze = make_env(args.env).unwrapped
     info = maze.task_infos[args.task - 1]
@@ -138,14 +155,15 @@ def run(args: argparse.Namespace) -> Path:
     def save() -> None:
         horizon.flush()
         metrics.flush()
-        save_checkpoint(out / CHECKPOINT_NAME, checkpoint_payload("coghp", args.env, agent, agent.state_dict(), rng,
-                                                                  elapsed))
+        save_checkpoint(out / CHECKPOINT_NAME, checkpoint_payload(type(agent).name, args.env, agent,
+                                                                  agent.state_dict(), rng, elapsed))
 
-    bar = tqdm(total=args.steps, initial=agent.step, desc="value steps", unit="step", dynamic_ncols=True)
+    bar = tqdm(total=args.steps, initial=agent.step, desc="distance steps" if args.critic_only else "value steps",
+               unit="step", dynamic_ncols=True)
     with StopFlag() as flag:
         while agent.step < args.steps and not flag.stop:
             t0 = time.perf_counter()
-            info = agent.value_step(agent.to_tensors(sampler.sample(agent.cfg.batch_size, rng)))
+            info = step(agent.to_tensors(sampler.sample(agent.cfg.batch_size, rng)))
             agent.step += 1
             elapsed += time.perf_counter() - t0
             bar.update()
@@ -170,6 +188,10 @@ def run(args: argparse.Namespace) -> Path:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="pointmaze-medium-navigate-v0", help="a point maze")
+    p.add_argument("--agent", default="coghp", choices=("coghp", "coghp-qd"),
+                   help="coghp, or coghp-qd (its value step trains its distance too; the checks measure V_d)")
+    p.add_argument("--critic-only", action="store_true",
+                   help="coghp-qd: train the distance alone, the value stays at its initialisation")
     p.add_argument("--preset", default="paper", help="CoGHP preset (its update scheme must be alternating)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override, as in coghp train")
     p.add_argument("--seed", type=int, default=0, help="the training run's seed (initialisation and batches)")

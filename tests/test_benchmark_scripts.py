@@ -146,6 +146,94 @@ def test_branch_diagnostic_reads_hiql_runs_and_follows_one_task_episode(tiny_poi
     assert tr["success"] or tr["steps"] == 1000
 
 
+def test_critic_gate_needs_the_ranking_and_the_corridors_share_of_the_weight():
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import critic_gate
+
+    def modes(adv_toward: float, adv_away: float, share: float) -> dict:
+        return {"toward": {"pairs": 3, "mean_adv": adv_toward, "weight_share": share},
+                "away": {"pairs": 2, "mean_adv": adv_away, "weight_share": 1 - share}}
+
+    assert critic_gate(modes(2.3, -0.1, 0.994))["passes"]  # the oracle's numbers at the task-4 start
+    assert critic_gate(modes(2.3, -0.1, 0.9))["passes"]  # 90 % is enough
+    assert not critic_gate(modes(2.3, -0.1, 0.85))["passes"]  # ranked right, too little weight
+    wrong = critic_gate(modes(-0.2, 0.1, 0.95))  # most weight from a few clipped pairs, the mean ranks wrong
+    assert not wrong["passes"] and not wrong["dead_end_below_corridor"]
+
+
+QD_SMALL = {"hidden_dims": [32, 32], "decoder_hidden_dims": [16], "batch_size": 16, "distance_hidden_dims": [16, 16],
+            "distance_latent_dim": 8, "distance_dim_per_component": 4}
+
+
+def test_branch_diagnostic_scores_a_coghp_qd_run_by_its_learned_distance(tiny_pointmaze, tmp_path):
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import diagnose, report, split_pairs
+
+    from coghp_core.checkpoint import build_agent, load_checkpoint
+    from coghp_core.data.dataset import load as load_dataset
+    from coghp_core.envs import make_env
+    from coghp_core.train import TrainSpec, train
+
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", agent="coghp-qd", steps=3,
+                          dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "run"), overrides=QD_SMALL, threads=1,
+                          precision="fp32", tensorboard=False),
+                show_progress=False)
+    point = np.array([19.4, 18.0])
+    d = diagnose(str(run), str(tiny_pointmaze), task=4, point=point, radius=3.0, episodes=0)
+    crit = d["H1_critic"]
+    assert {k: m["pairs"] for k, m in crit["modes"].items()} == {k: m["pairs"] for k, m in d["H1_modes"].items()}
+    # By hand: A^h = V_d(s_k, g) - V_d(s, g) over the pairs toward the goal, V_d from the run's distance.
+    agent = build_agent(load_checkpoint(run), with_optimizers=False)
+    maze = make_env("pointmaze-medium-navigate-v0").unwrapped
+    goal = np.asarray(maze.ij_to_xy(maze.task_infos[3]["goal_ij"]), float)
+    _, data, _ = load_dataset("pointmaze-medium-navigate-v0", str(tiny_pointmaze))
+    s, t, toward = split_pairs(data, maze, point, goal, 3.0, agent.cfg.subgoal_steps)
+    @torch.no_grad()
+    def v_d(x: np.ndarray) -> np.ndarray:
+        dist = agent.distance(torch.as_tensor(x), torch.as_tensor(np.tile(goal, (len(x), 1)), dtype=torch.float32))
+        return -(1 - 0.99 ** dist.double().numpy()) / (1 - 0.99)
+    want = (v_d(t) - v_d(s))[toward].mean()
+    assert crit["modes"]["toward"]["mean_adv"] == pytest.approx(want, rel=1e-4)
+    assert crit["modes"]["toward"]["mean_adv"] != pytest.approx(d["H1_modes"]["toward"]["mean_adv"], rel=1e-2)
+    assert crit["distance_along_path"][-1] == ([0.0, 20.0], 0.0)  # the goal is no step from itself
+    assert max(dist for _, dist in crit["distance_along_path"]) > 1.0
+    for (_, v), (_, dist) in zip(crit["value_along_path"], crit["distance_along_path"]):
+        assert v == pytest.approx(-(1 - 0.99 ** dist) / (1 - 0.99), rel=1e-4, abs=1e-6)
+    assert crit["gate"]["corridor_share"] == crit["modes"]["toward"]["weight_share"]
+    assert "gate: dead end below the corridor" in report(d)
+
+
+def test_value_horizon_trains_coghp_qds_distance_alone_and_tracks_its_ranking(tiny_pointmaze, tmp_path):
+    sys.path.insert(0, str(DEVICE_CHECK.parent))
+    from branch_diagnostic import diagnose
+
+    from coghp_core.agents import get_agent
+    from coghp_core.checkpoint import load_checkpoint
+    from coghp_core.rundir import read_log
+
+    vh = benchmark_module("value_horizon")
+    out = tmp_path / "gate"
+    common = ["--agent", "coghp-qd", "--critic-only", "--seed", "3", "--check-every", "2", "--log-every", "1",
+              "--point", "19.4", "18.0", "--radius", "3.0", "--dataset-dir", str(tiny_pointmaze), "--out", str(out),
+              "--set", "lr=0.01", *[a for k, v in QD_SMALL.items() for a in ("--set", f"{k}={v}")]]
+    assert vh.main([*common, "--steps", "4"]) == 0
+    payload = load_checkpoint(out)
+    assert payload["agent"] == "coghp-qd" and payload["step"] == 4
+    agent_cls, cfg_cls = get_agent("coghp-qd")
+    fresh = agent_cls(2, 2, cfg_cls.from_dict(payload["config"]), seed=3)
+    for name, tensor in fresh.value.state_dict().items():  # the value is left at its initialisation
+        assert torch.equal(tensor, payload["state"]["value"][name]), name
+    assert any(not torch.equal(v, payload["state"]["distance"][k]) for k, v in fresh.distance.state_dict().items())
+    fields, rows = read_log(out / "horizon.csv")
+    assert [int(float(r[0])) for r in rows] == [0, 2, 4]
+    shares = [float(r[fields.index("toward_share")]) for r in rows]
+    assert len({r[fields.index("toward_adv")] for r in rows}) == 3  # the distance's ranking, re-measured as it trains
+    # The rows measure the critic the diagnostic scores (not the untrained value).
+    d = diagnose(str(out), str(tiny_pointmaze), task=4, point=np.array([19.4, 18.0]), radius=3.0, episodes=0)
+    assert shares[-1] == round(d["H1_critic"]["modes"]["toward"]["weight_share"], 4)
+    assert vh.main([*common[2:], "--steps", "4", "--critic-only", "--out", str(tmp_path / "plain")]) == 2
+
+
 def test_value_horizon_trains_the_value_of_the_full_paper_run_and_continues_exactly(tiny_pointmaze, tmp_path):
     from coghp_core.checkpoint import load_checkpoint
     from coghp_core.rundir import read_log
