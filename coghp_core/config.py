@@ -116,7 +116,7 @@ RANGES: dict[str, Range] = {
 
 def check_range(key: str, value: Any) -> None:
     """ConfigError if `value` (a number, or a tuple of them) lies outside RANGES[key]; other keys pass."""
-    allowed = None
+    allowed = RANGES.get(key)
     if allowed is None or value is None:
         return
     for item in value if isinstance(value, tuple) else (value,):
