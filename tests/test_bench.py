@@ -153,8 +153,9 @@ def test_a_changed_budget_resumes_and_another_spec_refuses_never_deleting_a_run(
 
 
 def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_process(tiny_pointmaze, tmp_path):
-    """SIGINT to the bench process alone (as `kill -INT PID`, or a terminal's Ctrl-C): the running cell's
-    `coghp train` is told, checkpoints and exits; the queued cells never start; nothing is left running."""
+    """Ctrl-C as a terminal sends it, SIGINT to the bench's whole process group: the running cell's
+    `coghp train` is told, checkpoints at its next update and exits; the queued cells never start;
+    nothing is left running."""
     from coghp_core.checkpoint import load_checkpoint
     from coghp_core.rundir import RunLock
 
@@ -166,14 +167,15 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
     first = bench.cells(suite)[0]
     run = first.run_dir(out)
     bench_proc = subprocess.Popen([sys.executable, "-m", "coghp_core.cli", "bench", "--suite", str(tmp_path / "s.toml"),
-                                   "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                   "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  start_new_session=True)  # its own process group, as a terminal's foreground job
     train_pid = None
     try:
         while not (run / "metrics.csv").exists():  # training has taken its first steps
             assert bench_proc.poll() is None, bench_proc.stdout.read()
             time.sleep(0.2)
         train_pid = int((run / ".lock").read_text())
-        bench_proc.send_signal(signal.SIGINT)
+        os.killpg(bench_proc.pid, signal.SIGINT)
         output, _ = bench_proc.communicate(timeout=120)  # a hang guard; unfixed, it trains all three cells
     finally:
         for pid in (bench_proc.pid, train_pid):
@@ -185,7 +187,9 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
         os.kill(train_pid, 0)  # the cell's `coghp train` ended with the bench
     with RunLock(run):  # ... and holds no lock
         pass
-    assert 0 < load_checkpoint(run)["step"] < 1_000_000  # stopped at its next update, with a checkpoint
+    step = load_checkpoint(run)["step"]
+    assert 0 < step < 1_000_000
+    assert f"stopped at step {step}; checkpoint saved" in (run / "log.txt").read_text()  # at its next update
     assert not any(c.run_dir(out).exists() for c in bench.cells(suite)[1:])  # the queued cells never started
     # The same command resumes the stopped cell.
     assert "--resume" in bench.cell_commands(first, out)[0]
