@@ -19,6 +19,8 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- the reach_goal action: interfaces/coghp_interfaces, built beside this package -->
+  <exec_depend>coghp_interfaces</exec_depend>
   <!-- /tf from sim_node; not on PyPI: without it sim_node publishes odometry only and says so -->
   <exec_depend>tf2_msgs</exec_depend>
 

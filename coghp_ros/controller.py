@@ -16,6 +16,7 @@ from geometry_msgs.msg import PoseStamped
 from coghp_core.errors import CoGHPError
 from coghp_ros.diagnostics import InferenceStats, Level, Report, Snapshot, assess
 from coghp_ros.messages import MAX_ABS_VALUE, InvalidMessage, goal_from_pose, vector_from_data
+from coghp_ros.reach import Feedback, Outcome, ReachTracker, Result, success_rule
 
 if TYPE_CHECKING:
     from coghp_core.runtime import Policy, PolicyMeta, PolicyOutput
@@ -84,6 +85,11 @@ class Controller:
 
     Every action that passes the checks goes out multiplied by `action_scale` and clipped into
     `action_limits(meta, action_low, action_high)`; the stop action lies within those limits too.
+
+    reach_goal (`start_reach`): a goal with an end, judged by the env's success rule on every observation
+    it would act on. Reached or timed out, the goal is dropped and the robot stopped through `halt`;
+    `cancel_reach` does the same; any other `halt` (a fault, a stop asked for) ends it as failed, and a
+    goal from the goal topics ends it as preempted. Its feedback and results wait in `take_reach_events`.
     """
 
     def __init__(self, policy: Policy, *, event_mode: bool, temperature: float = 0.0,
@@ -127,6 +133,9 @@ class Controller:
         self._halt: tuple[Level, str] | None = None  # why it is not acting; None while acting
         self._busy = 0.0  # seconds spent in observe since the last report
         self._period_start = time.perf_counter()
+        rule = success_rule(self.meta.env_name, self.meta.xy_indices)
+        self.reach = ReachTracker(rule) if rule is not None else None
+        self._reach_events: list[Feedback | Result] = []
 
     # --- inputs -----------------------------------------------------------------------------
     def observe(self, data: Sequence[float], now: float, decode: bool = True) -> PolicyOutput | None:
@@ -139,7 +148,7 @@ class Controller:
             obs = self._checked("observation", lambda: vector_from_data(data, self.meta.obs_dim, "observation"))
             self.observation, self.observation_time = obs, now
             self.observations += 1
-            return self._act(obs, decode) if self.event_mode else None
+            return self._act(obs, decode, now) if self.event_mode else None
         finally:
             self._busy += time.perf_counter() - start
 
@@ -147,6 +156,7 @@ class Controller:
         """A full goal state (it carries no stamp). A refused goal leaves the previous one in force."""
         self.goal = self._checked("goal", lambda: vector_from_data(data, self.meta.goal_dim, "goal"))
         self._goal_stamp = None
+        self._end_reach(Outcome.FAILED, "preempted by a goal on coghp/goal")
 
     def set_goal_pose(self, msg: PoseStamped, frame_id: str) -> None:
         """A target position completed into a full goal from the policy's goal template. A stamped pose
@@ -163,6 +173,53 @@ class Controller:
 
         self.goal = self._checked("goal", parse)
         self._goal_stamp = stamp or self._goal_stamp
+        self._end_reach(Outcome.FAILED, "preempted by a goal on coghp/goal_pose")
+
+    # --- reach_goal -------------------------------------------------------------------------
+    @property
+    def reach_active(self) -> bool:
+        return self.reach is not None and self.reach.active
+
+    def start_reach(self, goal_id: bytes, msg: PoseStamped, frame_id: str, now: float, timeout: float) -> None:
+        """Act on `msg`'s pose (completed as goal_pose completes it) until it is reached, `timeout` seconds
+        (0: never) have passed, or it is canceled or stopped. A running request ends as preempted. Raises
+        InvalidMessage (nothing changes) for a pose it refuses, an env without a success rule, or while
+        disabled."""
+        if self.reach is None:
+            raise InvalidMessage(f"reach_goal needs a maze or cube policy (a success rule); {self.meta.env_name} "
+                                 "has none: publish its goal on coghp/goal instead")
+        if not self.enabled:
+            raise InvalidMessage("actions are disabled (~/set_enabled false): enable them, then send the goal")
+        self.goal = self._checked("goal", lambda: goal_from_pose(msg, self.policy, frame_id, self.meta.goal_dim))
+        self._goal_stamp = None
+        self._emit(self.reach.start(goal_id, self.goal, now, timeout))
+
+    def cancel_reach(self, goal_id: bytes) -> bool:
+        """Cancel the running request `goal_id`: the robot stops and the goal is dropped. False if it is not
+        the one running (already ended)."""
+        if not self.reach_active or self.reach.goal_id != goal_id:
+            return False
+        self._close_reach(self.reach.end(Outcome.CANCELED, "canceled"))
+        return True
+
+    def take_reach_events(self) -> list[Feedback | Result]:
+        """reach_goal feedback and results since the last call, in order."""
+        events, self._reach_events = self._reach_events, []
+        return events
+
+    def _emit(self, event: Feedback | Result | None) -> None:
+        if event is not None:
+            self._reach_events.append(event)
+
+    def _end_reach(self, outcome: Outcome, message: str) -> None:
+        if self.reach is not None:
+            self._emit(self.reach.end(outcome, message))
+
+    def _close_reach(self, result: Result) -> None:
+        """A request ended by its own rule or a cancel: forget its goal and stop, as NavigateToPose does."""
+        self._emit(result)
+        self.goal = self._goal_stamp = None
+        self.halt(f"reach_goal {result.outcome.name.lower()}: {result.message}")
 
     def note_incompatible(self, kind: str, note: str) -> None:
         """A publisher of an input ("observation" or "goal") that its QoS keeps from matching: reported
@@ -173,11 +230,14 @@ class Controller:
         """The periodic step of both modes: stop on stale input; in timer mode the action for the newest
         valid observation; with `repeat_stop`, the stop action again while stopped."""
         out = None
+        ended = self.reach.check_time(now) if self.reach is not None else None
+        if ended is not None:
+            self._close_reach(ended)
         if self._stale(now):
             self.halt(f"observation stale: {now - self.observation_time:.2f} s old, "
                       f"command_timeout {self.command_timeout:g} s", Level.WARN)
         elif not self.event_mode and self.observation is not None and self._invalid["observation"] is None:
-            out = self._act(self.observation, decode)
+            out = self._act(self.observation, decode, now)
         if out is None and self.stopped and self.repeat_stop and self.send_stop:
             self._stop_due = True
         return out
@@ -189,7 +249,8 @@ class Controller:
     def halt(self, reason: str, level: Level = Level.WARN) -> None:
         """The one stop path: stop acting because of `reason`. If an action went out since the last stop,
         the stop action becomes due and `reason` is kept (until the next action) for the report; an
-        ERROR `level` keeps the report ERROR until then."""
+        ERROR `level` keeps the report ERROR until then. A running reach_goal request fails with `reason`."""
+        self._end_reach(Outcome.FAILED, reason)
         if self._moving:
             self._halt = (level, reason)
             self._stop_due = self.send_stop
@@ -218,6 +279,7 @@ class Controller:
     # --- services ---------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the goal, the observation and the last output; counters and timings stay."""
+        self._end_reach(Outcome.FAILED, "goal forgotten (reset)")
         self.goal = self.observation = self.observation_time = self.last_output = self._goal_stamp = None
         self._invalid = dict.fromkeys(self._invalid)
 
@@ -287,8 +349,12 @@ class Controller:
         return (self.command_timeout > 0 and self.observation_time is not None
                 and now - self.observation_time > self.command_timeout)
 
-    def _act(self, obs: np.ndarray, decode: bool) -> PolicyOutput | None:
+    def _act(self, obs: np.ndarray, decode: bool, now: float) -> PolicyOutput | None:
         if not self.enabled or self.goal is None:
+            return None
+        judged = self.reach.observe(obs, now) if self.reach is not None else None
+        if isinstance(judged, Result):  # reached or out of time: no action for this state
+            self._close_reach(judged)
             return None
         start = time.perf_counter()
         try:
@@ -317,6 +383,8 @@ class Controller:
         self._moving, self.stopped, self._halt, self._stop_due = True, False, None, False
         self.actions += 1
         self.last_output = out
+        if judged is not None:
+            self._emit(replace(judged, subgoals=out.subgoals))
         return out
 
     def _refuse_action(self, reason: str) -> None:

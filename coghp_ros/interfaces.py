@@ -16,6 +16,7 @@ ACTION_JOINT_STATE = "coghp/action_joint_state"  # the same action, named and st
 ACTION_COMMAND = "coghp/action_command"  # the same action for a ros2_control forward_command_controller
 SUBGOALS = "coghp/subgoals"
 MARKERS = "coghp/subgoal_markers"
+REACH_GOAL = "coghp/reach_goal"  # the action (coghp_interfaces/action/ReachGoal)
 SIM_POSE = "sim/pose"
 SIM_SUCCESS = "sim/success"
 SIM_ODOM = "sim/odom"  # the mazes' robots; the arm is fixed and has none

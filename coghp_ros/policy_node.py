@@ -8,18 +8,26 @@ The control path (observation in, action out) does nothing else: the subgoal cha
 while someone listens (the subgoals topic, the markers, a Rerun recording), markers go out from a
 10 Hz timer on the newest output, Rerun logs from a background thread. No callback can end the
 process: whatever one raises is reported on /diagnostics and its message is dropped.
+
+`coghp/reach_goal` (coghp_interfaces/action/ReachGoal) gives a goal an end, as Nav2's NavigateToPose
+does: feedback per action, a result (reached, failed, timed out, canceled), a cancel that stops the
+robot. The judgement and the stop are `Controller`'s; the action server here only carries them.
 """
 from __future__ import annotations
 
 import functools
+import math
 import sys
 from typing import TYPE_CHECKING, Callable
 
 import rclpy
+from coghp_interfaces.action import ReachGoal
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
@@ -30,6 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
+from rclpy.task import Future
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, Float64MultiArray
@@ -45,6 +54,7 @@ from coghp_ros.messages import (InvalidMessage, action_to_command, action_to_joi
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
 from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
+from coghp_ros.reach import Feedback, Outcome, Result
 from coghp_ros.world import action_channels
 
 if TYPE_CHECKING:
@@ -74,6 +84,7 @@ TOPICS = (
     ("pub", io.DIAGNOSTICS, "diagnostic_msgs/DiagnosticArray"),
     ("srv", "~/reset", "std_srvs/Trigger"),
     ("srv", "~/set_enabled", "std_srvs/SetBool"),
+    ("act", io.REACH_GOAL, "coghp_interfaces/action/ReachGoal"),
 )
 
 # name -> (default, descriptor). Read-only where a change would need a reload or new timers.
@@ -120,6 +131,10 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "action_high": ([], descriptor(
         "per-channel upper limit of the published action, at or below the export's bounds (wider refuses "
         "configure); empty = the export's", ParameterType.PARAMETER_DOUBLE_ARRAY)),
+    "reach_goal_timeout": (120.0, descriptor(
+        "reach_goal: seconds (node clock) a request may run before it ends timed out, the robot stopped; read "
+        "when a request starts; 0 = no limit", ParameterType.PARAMETER_DOUBLE, read_only=False,
+        float_range=(0.0, 86400.0))),
     "rerun_mode": ("off", descriptor(
         "Rerun logging of position, goal and subgoal chain: off; save (to rerun_path); spawn (start "
         "a viewer and stream to it); connect (stream to a viewer running at Rerun's default address)",
@@ -145,7 +160,7 @@ def _callback(method: Callable | None = None, *, control: bool = True) -> Callab
         except Exception as exc:  # noqa: BLE001 - see the docstring
             self._callback_failed(method.__name__, exc, control)
         finally:
-            self._send_stop()
+            self._settle()
 
     return run
 
@@ -196,6 +211,9 @@ class PolicyNode(LifecycleNode):
         self.create_timer(VISUALIZATION_PERIOD, self._publish_markers, clock=steady)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/set_enabled", self._on_set_enabled)
+        self._reach_goals: dict[bytes, tuple[ServerGoalHandle, Future]] = {}  # running: handle, its result
+        self._reach_server = ActionServer(self, ReachGoal, io.REACH_GOAL, execute_callback=self._execute_reach,
+                                          goal_callback=self._accept_reach, cancel_callback=self._cancel_reach)
         self._guard_change_state()
 
     def _param(self, name: str):
@@ -353,11 +371,16 @@ class PolicyNode(LifecycleNode):
         if not self._active or self.controller is None:
             return
         self.controller.halt(why)
-        self._send_stop()
+        self._settle()
         if forget:
             self.controller.reset()
             self._shown = None
             self._marker_pub.publish(clear_markers(self._frame_id, self.get_clock().now().to_msg()))
+
+    def _settle(self) -> None:
+        """After anything the controller was told: the stop action if one is due, then reach_goal's news."""
+        self._send_stop()
+        self._publish_reach()
 
     def _send_stop(self) -> None:
         """Publish the stop action if one is due (the controller decides); log the first of a series."""
@@ -385,7 +408,8 @@ class PolicyNode(LifecycleNode):
 
     def _watched(self) -> bool:
         """Whether anyone looks at the subgoal chain (decoding it costs part of a forward pass)."""
-        return (self._recorder is not None or self._subgoal_pub.get_subscription_count() > 0
+        return (self._recorder is not None or self.controller.reach_active
+                or self._subgoal_pub.get_subscription_count() > 0
                 or self._marker_pub.get_subscription_count() > 0)
 
     @_callback
@@ -439,6 +463,68 @@ class PolicyNode(LifecycleNode):
         meta = self.controller.meta
         self._marker_pub.publish(subgoal_markers(observation, out.subgoals, goal, meta.xy_indices, self._frame_id,
                                                  self.get_clock().now().to_msg(), env_name=meta.env_name))
+
+    # --- reach_goal -------------------------------------------------------------------------
+    def _accept_reach(self, request: ReachGoal.Goal) -> GoalResponse:
+        c = self.controller
+        why = ("not active (lifecycle): activate it first" if c is None or not self._active
+               else None if c.reach is not None else f"{c.meta.env_name} has no success rule for reach_goal")
+        if why:
+            self.get_logger().warning(f"reach_goal refused: {why}")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    async def _execute_reach(self, handle: ServerGoalHandle) -> ReachGoal.Result:
+        goal_id, done = bytes(handle.goal_id.uuid), Future()
+        self._reach_goals[goal_id] = (handle, done)
+        try:
+            if self.controller is None or not self._active:
+                raise InvalidMessage("not active (lifecycle)")
+            self.controller.start_reach(goal_id, handle.request.pose, self._frame_id, self._now(),
+                                        self._param("reach_goal_timeout"))
+        except InvalidMessage as exc:  # refused before it ran: nothing moved
+            done.set_result(Result(goal_id, Outcome.FAILED, f"refused: {exc}", math.nan, math.nan))
+        except Exception as exc:  # noqa: BLE001 - see _callback
+            self._callback_failed("reach_goal", exc, control=True)
+            done.set_result(Result(goal_id, Outcome.FAILED, f"internal error: {type(exc).__name__}: {exc}",
+                                   math.nan, math.nan))
+        finally:
+            self._settle()
+        result: Result = await done
+        del self._reach_goals[goal_id]
+        if result.outcome == Outcome.REACHED:
+            handle.succeed()
+        elif result.outcome == Outcome.CANCELED and handle.is_cancel_requested:
+            handle.canceled()
+        else:
+            handle.abort()
+        self.get_logger().info(f"reach_goal {goal_id.hex()[:8]}: {result.outcome.name.lower()} ({result.message})")
+        return ReachGoal.Result(outcome=int(result.outcome), message=result.message, distance=result.distance,
+                                tolerance=result.tolerance)
+
+    def _cancel_reach(self, handle: ServerGoalHandle) -> CancelResponse:
+        try:
+            canceled = self.controller is not None and self.controller.cancel_reach(bytes(handle.goal_id.uuid))
+        except Exception as exc:  # noqa: BLE001 - see _callback
+            self._callback_failed("reach_goal cancel", exc, control=True)
+            canceled = False
+        finally:
+            self._settle()
+        return CancelResponse.ACCEPT if canceled else CancelResponse.REJECT
+
+    def _publish_reach(self) -> None:
+        """Feedback to its goal's client; a result completes the waiting execute callback."""
+        if self.controller is None:
+            return
+        for event in self.controller.take_reach_events():
+            handle, done = self._reach_goals[event.goal_id]
+            if isinstance(event, Feedback):
+                msg = ReachGoal.Feedback(distance=event.distance, tolerance=event.tolerance, elapsed=event.elapsed)
+                if event.subgoals is not None:
+                    msg.subgoals = subgoals_to_msg(event.subgoals)
+                handle.publish_feedback(msg)
+            elif not done.done():
+                done.set_result(event)
 
     def _callback_failed(self, where: str, exc: Exception, control: bool = False) -> None:
         reason = f"internal error in {where}: {type(exc).__name__}: {exc}; message dropped"
@@ -515,6 +601,7 @@ class PolicyNode(LifecycleNode):
         self._diag_pub.publish(msg)
 
     def destroy_node(self) -> None:
+        self._reach_server.destroy()
         if self._recorder is not None:  # finish the .rrd even when stopped without a lifecycle shutdown
             recorder, self._recorder = self._recorder, None
             recorder.close()

@@ -33,6 +33,8 @@
     action_scale: 1.0
     action_low: []
     action_high: []
+    # coghp/reach_goal: seconds a request may run before it ends timed out and the robot stops; 0 = no limit.
+    reach_goal_timeout: 120.0
     # Rerun logging of position, goal and subgoal chain: off | save | spawn | connect.
     rerun_mode: "off"
     # save: the .rrd file; connect: the viewer's gRPC URL (empty = the viewer's default).
