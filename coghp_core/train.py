@@ -36,8 +36,8 @@ from tqdm import tqdm
 from coghp_core import config as typed_config
 from coghp_core import presets
 from coghp_core.agents import AGENTS, entry_for_config, get_agent
-from coghp_core.checkpoint import (BEST_NAME, CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint, non_finite_tensor,
-                                   save_checkpoint, write_json)
+from coghp_core.checkpoint import (BEST_NAME, CHECKPOINT_NAME, build_agent, file_sha256, load_checkpoint,
+                                   non_finite_tensor, save_checkpoint, write_json)
 from coghp_core.data.sampling import GoalSampler
 from coghp_core.env_names import check_env_name
 from coghp_core.errors import CheckpointError, ConfigError, Interrupted, RunError, TrainingDiverged
@@ -578,8 +578,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace the run already in --out (without it, an existing run is never touched)")
     p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
     p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
-    p.add_argument("--eval-every", type=int, default=0, help="evaluate every N steps into RUN/eval.csv (0: off); the best-evaluated step "
-                   "is kept as RUN/best.pt (export it with: coghp export RUN/best.pt --out POLICY_DIR)")
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="evaluate every N steps into RUN/eval.csv (0: off); the best-evaluated step is kept as "
+                        "RUN/best.pt (export it with: coghp export RUN/best.pt --out POLICY_DIR)")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
     p.add_argument("--threads", type=int, help="torch CPU threads; 0 (the default) measures and follows the "
                    "machine's load, switching between all cores and one as other work comes and goes (not "
