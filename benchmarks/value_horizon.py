@@ -91,8 +91,9 @@ def check_row(agent, pairs, path, goal_xy: np.ndarray) -> dict[str, float]:
     return row
 
 
-def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: dict) -> Path:
-    """A^h per mode and V along the path over the checks, with the reference value's (dashed)."""
+def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: dict, critic: str = "V") -> Path:
+    """A^h per mode and the critic (`critic`: V, or coghp-qd's V_d) along the path over the checks, with the
+    reference value's (dashed)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -104,10 +105,10 @@ def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: di
         a.plot(d["step"], d[f"{key}_adv"], marker, color=colour, label=label)
         a.axhline(reference["modes"][key]["mean_adv"], color=colour, ls="--", lw=1)
     a.axhline(0, color="0.6", lw=0.8)
-    a.set_xlabel("value updates")
+    a.set_xlabel("updates")
     a.set_ylabel("mean A^h at the point")
     a.legend()
-    a.set_title("H1: which branch the value prefers (dashed: reference)")
+    a.set_title(f"H1: which branch {critic} prefers (dashed: reference)")
     cols = [n for n in d.dtype.names if n.startswith("v") and n[1:].isdigit()]
     cmap = plt.get_cmap("viridis")
     for i, row in enumerate(d):
@@ -116,9 +117,9 @@ def plot(horizon_csv: Path, out_png: Path, path: list[np.ndarray], reference: di
     b.plot(range(len(cols)), [v for _, v in reference["value_along_path"][:len(cols)]], "k--", label="reference")
     b.set_xticks(range(len(cols)), [f"({p[0]:.0f},{p[1]:.0f})" for p in path[:len(cols)]], rotation=60, fontsize=7)
     b.set_xlabel("BFS path, start to goal")
-    b.set_ylabel("V(., g)")
+    b.set_ylabel(f"{critic}(., g)")
     b.legend(title="updates")
-    b.set_title("V along the path")
+    b.set_title(f"{critic} along the path")
     fig.tight_layout()
     fig.savefig(out_png, dpi=120)
     plt.close(fig)
@@ -180,7 +181,8 @@ def run(args: argparse.Namespace) -> Path:
         save()
     horizon.close()
     metrics.close()
-    png = plot(out / "horizon.csv", out / "horizon.png", path, reference)
+    png = plot(out / "horizon.csv", out / "horizon.png", path, reference,
+               "V_d" if hasattr(agent, "subgoal_critic") else "V")
     print(f"{'stopped' if flag.stop else 'done'} at step {agent.step}: {png}")
     return out
 

@@ -8,9 +8,11 @@ network with its own encoder psi, trained with QRL's objective (coghp_core/agent
     L_d   = E[100 softplus(5 - d(s, g) / 100)] + sg(lambda) * E[relu(d(s, s') - 1)^2]   g: random dataset states
     L_lam = lambda * (eps - sg(E[relu(d(s, s') - 1)^2]))                               dual ascent, lambda = exp(.)
 
-Maximising d under the one-step constraints makes d a shortest-path step count, and the triangle
-inequality d(s, g) <= d(s, exit) + d(exit, g) holds by construction, so no dead end can be ranked
-above its only exit. The subgoal advantage is
+Every IQE obeys the triangle inequality d(s, g) <= d(s, exit) + d(exit, g) by construction, and
+maximising d under the one-step constraints pushes d(s, g) up to that bound: at the optimum d is the
+shortest-path step count, for which a dead end lies farther from g than its only exit. (Short of the
+optimum the ranking can still be wrong; benchmarks/branch_diagnostic.py measures it.) The subgoal
+advantage is
 
     A^h = V_d(s_i, g) - V_d(s, g),   V_d = -(1 - gamma^d) / (1 - gamma),
 
@@ -18,7 +20,9 @@ the value of walking d steps at reward -1 (coghp-oracle's formula with the learn
 the oracle's). Its sign is that of d(s, g) - d(s_i, g), so it ranks the subgoals exactly as the
 undiscounted progress does; the discounted scale keeps A^h on the value's scale that beta = 3 and the
 clip at 100 were chosen for (undiscounted, 25 steps of progress would put every forward subgoal at the
-clip), and makes a run directly comparable with the oracle cell.
+clip), and makes a run directly comparable with the oracle cell. Its price: while d overestimates the
+step count (early in training, the one-step constraint still violated), V_d saturates near -1 / (1 - gamma)
+far from the goal and A^h there is near 0.
 
 Everything else is CoGHP's: the value and phi (e_g, the subgoal latents, A^l = V(s', s_1) - V(s, s_1)),
 the policy, decoder and losses. The distance is stepped in the value step, with its own Adam, after
