@@ -93,20 +93,23 @@ class NodeRecorder:
             self._queue.put((self._reset, ()))
 
     def close(self, timeout: float = CLOSE_TIMEOUT) -> None:
-        """Write what is queued and finish the recording, for at most `timeout` seconds once rerun is
-        imported (about 1 s after the recorder was made; an import cannot hang). Never raises.
+        """Write what is queued and finish the recording, for at most `timeout` seconds. Never raises.
+        Streaming modes count Rerun's import (1 s, over 5 s on a loaded CPU) in it; `save` waits for the
+        import first (it cannot hang), so that a node stopped right after its start still leaves its file.
 
-        A sink that does not finish in time is abandoned (its thread is a daemon) and Rerun's own
-        at-exit flush is switched off, since it would wait on the same sink and hold the process."""
+        A sink (or an import) that does not finish in time is abandoned (its thread is a daemon) and
+        Rerun's own at-exit flush is switched off, since it would wait on the same sink and hold the process."""
         if self._closed:
             return
         self._closed = True
         self._queue.put(_CLOSE)
-        self._imported.wait()
-        if not self._finished.wait(timeout):
+        if self.mode == "save":
+            self._imported.wait()
+        deadline = time.monotonic() + timeout
+        if not (self._imported.wait(timeout) and self._finished.wait(max(deadline - time.monotonic(), 0.0))):
             self._fail(f"the recording did not finish within {timeout:g} s"
                        + (f"; {self.path} may be incomplete" if self.mode == "save" else ""))
-        rerun = sys.modules.get("rerun")  # None: rerun could not be imported, so it registered nothing
+        rerun = sys.modules.get("rerun") if self._imported.is_set() else None  # None: nothing registered yet
         if self._error is not None and rerun is not None:
             rerun.unregister_shutdown()
 
@@ -131,7 +134,8 @@ class NodeRecorder:
             self._fail(f"cannot import Rerun ({exc}): pip install -r requirements.txt, or rerun_mode:=off")
         self._imported.set()
         try:
-            if self._error is None:
+            # A stream closed during the import has nothing to send; a file is still written.
+            if self._error is None and (self.mode == "save" or not self._closed):
                 recorder = self._inside("opening the recording", lambda: self._open(RunRecorder))
         except NoViewer as exc:
             self._fail(str(exc))

@@ -38,6 +38,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from coghp_core.runtime import Policy
 from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS, subgoal_color
 from coghp_ros.messages import subgoals_from_msg
+from coghp_ros.node_rerun import CLOSE_TIMEOUT
 from coghp_ros.interfaces import GOAL_QOS, OBSERVATION_QOS, POSE_QOS, STREAM_QOS
 
 NODE = Path(sys.executable).with_name("policy_node")
@@ -664,6 +665,58 @@ def test_rerun_connect_without_a_viewer_warns_keeps_acting_and_exits_0(ros_env, 
         proc.send_signal(signal.SIGINT)
         assert proc.wait(WAIT) == 0
         assert "Traceback" not in proc.stdout.read()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_exits_0_promptly_on_a_signal_while_its_viewer_takes_nothing(ros_env, client, tiny_policy_dir, sig):
+    """A "viewer" that accepts the connection and never reads (a hung Rerun): the recording backs up, yet
+    SIGINT or SIGTERM ends the node with exit 0, the recorder's close giving up after CLOSE_TIMEOUT, and the
+    stop action still goes out. Issue 35's 3 s is a quiet-machine figure; the bound here allows a loaded CPU."""
+    listener = socket.socket()
+    try:
+        listener.bind(("127.0.0.1", 9876))
+    except OSError:
+        listener.close()
+        pytest.skip("127.0.0.1:9876 is taken (a Rerun viewer?)")
+    listener.listen(2)
+    listener.setblocking(False)
+    # The node's probe is accepted (so the recorder is past Rerun's import); its stream's connection
+    # then waits in the backlog, never accepted: its handshake and every byte after it stall.
+    accepted: list[socket.socket] = []
+
+    def act_once() -> bool:
+        client.obs_pub.publish(vec_msg(obs))
+        client.executor.spin_once(timeout_sec=0.05)
+        if not accepted:
+            try:
+                accepted.append(listener.accept()[0])
+            except BlockingIOError:
+                pass
+        return bool(client.actions)
+
+    try:
+        obs = observations(1, seed=22)[0]
+        with policy_node(ros_env, f"policy_path:={tiny_policy_dir}", "rerun_mode:=connect") as proc:
+            client.connected()
+            client.goal_pub.publish(vec_msg(GOAL))
+            client.spin_until(lambda: act_once() and bool(accepted), "the node acting and streaming to a viewer")
+            for _ in range(30):  # a backlog for the recorder to be busy with
+                client.actions.clear()
+                client.spin_until(act_once, "an action with a viewer that reads nothing")
+            client.actions.clear()
+            start = time.monotonic()
+            proc.send_signal(sig)
+            code = proc.wait(WAIT)
+            elapsed = time.monotonic() - start
+            out = proc.stdout.read()
+        assert code == 0 and "Traceback" not in out, out
+        assert f"the recording did not finish within {CLOSE_TIMEOUT:g} s" in out
+        assert elapsed < CLOSE_TIMEOUT + 2.5, f"exit took {elapsed:.2f} s"
+        client.spin_until(lambda: (client.executor.spin_once(timeout_sec=0.05),
+                                   any(np.array_equal(a, STOP) for a in client.actions))[-1], "the stop action")
+    finally:
+        for conn in [*accepted, listener]:
+            conn.close()
 
 
 def test_unknown_rerun_mode_exits_with_one_clear_line(ros_env, tiny_policy_dir):
