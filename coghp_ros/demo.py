@@ -50,8 +50,9 @@ _NODE_WARNING = re.compile(r"^\[(?:WARN|ERROR)\] \[[^]]*\] \[[^]]*\]: (.*)$")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", type=Path, default=None, metavar="DIR",
-                   help="exported policy directory (coghp export RUN --out DIR) (default: the shipped policy "
-                        "for --env, policies/<ENV without -v0>)")
+                   help="exported policy directory (coghp export RUN --out DIR) or a shipped policy's name, e.g. "
+                        "pointmaze-medium-navigate-h3 (default: the shipped policy for --env, policies/<ENV "
+                        "without -v0>)")
     p.add_argument("--env", dest="env_name",
                    help=f"OGBench dataset name of the env to run, e.g. antmaze-medium-navigate-v0 (default: the "
                         f"policy's own; without --policy: {DEFAULT_ENV})")
@@ -107,7 +108,7 @@ def choose(env_arg: str | None, policy_arg: Path | None) -> tuple[str, Path]:
             raise ConfigError(f"no shipped policy for {env_name}: make one with `{make}`, "
                               f"then pass --policy policies/{name}")
     else:
-        policy_dir = policy_arg.expanduser().resolve()
+        policy_dir = shipped.shipped_or_path(policy_arg).resolve()  # a shipped name works from any folder
     trained_on = policy_env(policy_dir)
     env_name = env_arg or trained_on
     if ogbench_env(env_name) != ogbench_env(trained_on):

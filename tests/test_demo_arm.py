@@ -147,6 +147,17 @@ def test_shipped_policies_come_from_the_installed_share_directory(tmp_path):
         assert (share / name / "policy.json").read_bytes() == (REPO / "policies" / name / "policy.json").read_bytes()
 
 
+def test_policy_by_shipped_name_from_any_folder(monkeypatch, tmp_path, cube_policy):
+    roots = tmp_path / "share"
+    shutil.copytree(cube_policy, roots / "cube-single-noisy-h2")
+    monkeypatch.setattr(demo.shipped, "policy_roots", lambda: [roots])
+    monkeypatch.chdir(tmp_path)
+    assert demo.choose(None, Path("cube-single-noisy-h2")) == (CUBE, roots / "cube-single-noisy-h2")
+    assert demo.choose(None, Path("share/cube-single-noisy-h2"))[1] == roots / "cube-single-noisy-h2"  # a path
+    with pytest.raises(Exception, match="not an exported policy"):
+        demo.choose(None, Path("no-such-policy"))
+
+
 def test_source_checkout_reads_the_trees_policies():
     assert demo.shipped_policy(demo.DEFAULT_ENV) == REPO / "policies" / "pointmaze-medium-navigate"
 
