@@ -30,7 +30,7 @@ from coghp_ros.world import chain_points
 
 MODES = ("off", "save", "spawn", "connect")
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"  # where `rerun` (the viewer) listens by default
-CLOSE_TIMEOUT = 2.0  # s: policy_node must exit within 3 s of SIGINT/SIGTERM, whatever the sink does
+CLOSE_TIMEOUT = 1.5  # s: policy_node must exit within 3 s of SIGINT/SIGTERM whatever the sink does, loaded CPU included
 FLUSH_PERIOD = 1.0  # s: how often a write failure (e.g. a full disk) can surface while the node runs
 FLUSH_TIMEOUT = 2.0  # s: a flush slower than this counts as a stalled sink
 PROBE_TIMEOUT = 1.0  # s: the TCP check that a viewer listens before streaming to it

@@ -15,8 +15,10 @@ robot. The judgement and the stop are `Controller`'s; the action server here onl
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
+import os
 import sys
 from typing import TYPE_CHECKING, Callable
 
@@ -616,6 +618,7 @@ class PolicyNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
+    """The `policy_node` executable. Once the node has run, it ends the process itself (`os._exit`)."""
     if wants_help(sys.argv if args is None else args):
         print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
         return 0
@@ -626,6 +629,18 @@ def main(args: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
         print(init_error(NODE_NAME, exc), file=sys.stderr)
         return 2
+    code = _run()
+    # The node is stopped and destroyed and rclpy shut down: end the process here rather than through the
+    # interpreter's finalisation, which tears torch, Rerun and rclpy down for a second or more (issue 35:
+    # exit within 3 s of a signal, the recorder's bounded close included).
+    sys.stdout.flush()
+    sys.stderr.flush()
+    ctypes.CDLL(None).fflush(None)  # rcutils logs through C stdio
+    os._exit(code)
+
+
+def _run() -> int:
+    """Make the node, spin it until a signal or shutdown, then stop and destroy it; the exit code."""
     signals = StopSignals()
     node: PolicyNode | None = None
     try:

@@ -668,10 +668,10 @@ def test_rerun_connect_without_a_viewer_warns_keeps_acting_and_exits_0(ros_env, 
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_exits_0_promptly_on_a_signal_while_its_viewer_takes_nothing(ros_env, client, tiny_policy_dir, sig):
+def test_exits_0_within_3_s_of_a_signal_while_its_viewer_takes_nothing(ros_env, client, tiny_policy_dir, sig):
     """A "viewer" that accepts the connection and never reads (a hung Rerun): the recording backs up, yet
-    SIGINT or SIGTERM ends the node with exit 0, the recorder's close giving up after CLOSE_TIMEOUT, and the
-    stop action still goes out. Issue 35's 3 s is a quiet-machine figure; the bound here allows a loaded CPU."""
+    SIGINT or SIGTERM ends the node with exit 0 within 3 s (issue 35): the recorder's close gives up after
+    CLOSE_TIMEOUT and the process skips the interpreter's finalisation; the stop action still goes out."""
     listener = socket.socket()
     try:
         listener.bind(("127.0.0.1", 9876))
@@ -711,7 +711,7 @@ def test_exits_0_promptly_on_a_signal_while_its_viewer_takes_nothing(ros_env, cl
             out = proc.stdout.read()
         assert code == 0 and "Traceback" not in out, out
         assert f"the recording did not finish within {CLOSE_TIMEOUT:g} s" in out
-        assert elapsed < CLOSE_TIMEOUT + 2.5, f"exit took {elapsed:.2f} s"
+        assert elapsed < 3.0, f"exit took {elapsed:.2f} s"
         client.spin_until(lambda: (client.executor.spin_once(timeout_sec=0.05),
                                    any(np.array_equal(a, STOP) for a in client.actions))[-1], "the stop action")
     finally:
