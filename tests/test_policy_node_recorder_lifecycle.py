@@ -11,7 +11,7 @@ from rclpy.context import Context
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 
-ANSWER_S = 3.0  # what a transition may take: the recorder's close is bounded by 2 s
+ANSWER_S = 3.0  # what a transition may take: the recorder's close is bounded by CLOSE_TIMEOUT (1.5 s)
 
 
 def test_cleanup_and_a_new_configure_answer_at_once_with_no_viewer(ros_env, tiny_policy_dir):
