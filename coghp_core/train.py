@@ -116,6 +116,8 @@ def train_command(spec: dict[str, Any]) -> str:
         args += ["--set", f"{key}={json.dumps(value)}"]
     if spec.get("precision", "auto") != "auto":
         args += ["--precision", spec["precision"]]
+    if spec.get("eval_every"):  # it decides RUN/best.pt
+        args += ["--eval-every", str(spec["eval_every"]), "--eval-episodes", str(spec.get("eval_episodes", 10))]
     if spec.get("warm_start"):
         args += ["--warm-start", str(spec["warm_start"])]
     return shlex.join(args)

@@ -44,6 +44,7 @@ def test_best_checkpoint_is_the_best_evaluated_step_and_survives_a_resume(tiny_p
     card = (export(run / "best.pt", tmp_path / "policy") / "README.md").read_text()
     assert "- chosen: the best of the run's periodic evaluations (every 2 steps, 3 episodes per task)" in card
     assert "Measured success at step 4 (eval.csv, 3 episode(s) per task)" in card and "| all | 80.0 % |" in card
+    assert "--eval-every 2 --eval-episodes 3" in card  # the command that made best.pt says how it chose
 
 
 def test_overwrite_clears_the_best_checkpoint(tiny_pointmaze, tmp_path, fake_evaluate):

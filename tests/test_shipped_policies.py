@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -57,8 +58,32 @@ def test_an_existing_folder_that_is_no_policy_says_so(tmp_path):
     assert resolve_policy(tmp_path) == tmp_path  # a path that exists is taken as given, never a shipped one
 
 
-def test_every_shipped_policy_has_one_subgoal():
-    """The README says so (the paper's tables choose H = 1 for these mazes and the cube)."""
+H3 = "pointmaze-medium-navigate-h3"
+
+
+def test_shipped_policies_say_their_h_in_the_readme():
+    """The README's table of shipped policies gives each one's H as its policy.json has it."""
+    readme = (REPO / "README.md").read_text()
     for name in SHIPPED:
-        assert json.loads((REPO / "policies" / name / "policy.json").read_text())["num_subgoals"] == 1, name
-    assert "every shipped policy has one subgoal (H = 1)" in " ".join((REPO / "README.md").read_text().split())
+        h = json.loads((REPO / "policies" / name / "policy.json").read_text())["num_subgoals"]
+        assert re.search(rf"^\| `{re.escape(name)}` \|.*\| {h} \|$", readme, re.M), name
+    assert json.loads((REPO / "policies" / H3 / "policy.json").read_text())["num_subgoals"] == 3
+
+
+def test_the_h3_policy_demo_records_a_chain_of_three_distinct_subgoals(ros_env, tmp_path):
+    from argparse import Namespace
+
+    from coghp_ros import demo
+    from recordings import rrd_by_episode
+
+    rrd = tmp_path / "h3.rrd"
+    args = Namespace(policy=Path(H3), env_name=None, episodes=1, rrd=rrd, seed=0, max_steps=6,
+                     domain_id=int(ros_env["ROS_DOMAIN_ID"]), camera_every=0, camera_size=(64, 48))
+    assert demo.run(args) == 0
+    chains = [points for rows in rrd_by_episode(rrd, "/world/subgoals", "Points3D:positions").values()
+              for _, points in rows]
+    assert len(chains) >= 5 * 5  # a chain per step after the first, in each of the 5 episodes
+    for points in chains:
+        z = np.asarray(points)
+        assert z.shape == (3, 3)  # z_1..z_3, each (x, y, 0)
+        assert min(np.linalg.norm(z[i] - z[j]) for i in range(3) for j in range(i + 1, 3)) > 0.1
