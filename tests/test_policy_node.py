@@ -839,6 +839,9 @@ def test_plain_and_latched_goal_publishers_both_drive_the_node(ros_env, client, 
         client.spin_until(lambda: (plain_goal.publish(vec_msg(goal)), client.obs_pub.publish(vec_msg(obs)),
                                    client.executor.spin_once(timeout_sec=0.05),
                                    np.array_equal(client.actions[-1], want))[-1], "an action on the plain goal")
+        # A valid goal clears the incompatible-publisher note: let the loop's last goals land first.
+        client.node.destroy_publisher(plain_goal)
+        client.wait_status(lambda s: True, "a status after the last plain goal")
         best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         client.node.create_publisher(Float32MultiArray, "/coghp/goal", best_effort)
         warn = client.wait_status(lambda s: "incompatible QoS" in s.message, "a WARN about the best-effort publisher")
