@@ -10,7 +10,6 @@ sim_node publishes no goal of its own (`publish_goal:=false`): the client's is t
 """
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 import time
@@ -40,6 +39,7 @@ from coghp_ros.messages import subgoals_from_msg
 from coghp_ros.reach import CUBE_TOLERANCE, MAZE_TOLERANCE
 from coghp_ros.world import cube_goal, cube_positions
 from sim_bridge.sim import Simulation
+from processes import stopped_at_exit
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -52,16 +52,8 @@ def node(exe: str, ros_env: dict[str, str], log: Path, **params) -> Iterator[sub
     args = [str(BIN / exe), "--ros-args", *(a for k, v in params.items() for a in ("-p", f"{k}:={v}"))]
     with open(log, "w") as out:
         proc = subprocess.Popen(args, env=ros_env, stdout=out, stderr=subprocess.STDOUT, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    with stopped_at_exit(proc, grace=15) as running:
+        yield running
 
 
 class Client:
@@ -201,9 +193,10 @@ def test_reach_goal_action_reaches_cancels_and_times_out(ros_env, client, tmp_pa
         assert all(later < earlier + 0.5 for earlier, later in zip(distances, distances[1:]))  # falling
         moving = [a for a in client.actions if a.any()]
         assert len(moving) == len(feedback) and stops_since(0) == 1 and not client.actions[-1].any()
-        elapsed = np.array([f.elapsed for f in feedback])  # one per simulated step of 0.1 s (the clock and
+        elapsed = np.array([f.elapsed for f in feedback])  # sim time, 0.1 s per simulated step (the clock and
         assert (np.diff(elapsed) >= 0).all()  # the observation travel apart: one may overtake the other)
-        assert abs(elapsed[-1] - elapsed[0] - 0.1 * (len(elapsed) - 1)) <= 0.2 + 1e-6
+        # At most one feedback per step; a loaded CPU may leave steps unanswered (1.8 s of sim time seen once).
+        assert elapsed[-1] - elapsed[0] >= 0.1 * (len(elapsed) - 1) - 0.2 - 1e-6
         goal = reference.goal_from_xy(*REACHED_AT)
         seen = np.array([np.linalg.norm(o[:2] - goal[:2]) for o in client.observations])
         for f in feedback[::10]:  # each chain is what the policy decodes for the state it answered

@@ -39,6 +39,7 @@ from coghp_core.runtime import Policy
 from coghp_ros.markers import CHAIN_NS, SUBGOAL_NS, subgoal_color
 from coghp_ros.messages import subgoals_from_msg
 from coghp_ros.node_rerun import CLOSE_TIMEOUT
+from processes import stopped_at_exit
 from coghp_ros.interfaces import GOAL_QOS, OBSERVATION_QOS, POSE_QOS, STREAM_QOS
 
 NODE = Path(sys.executable).with_name("policy_node")
@@ -63,16 +64,8 @@ def policy_node(env: dict[str, str], *params: str, ros_args: tuple[str, ...] = (
     args = [a for p in params for a in ("-p", p)]
     proc = subprocess.Popen([str(NODE), "--ros-args", *ros_args, *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    with stopped_at_exit(proc, grace=10) as running:
+        yield running
 
 
 class Client:
