@@ -45,6 +45,7 @@ from coghp_core.rundir import MetricsLog, RunLock, clear_run, run_files
 from coghp_core.threads import ThreadGovernor, available_cpus
 
 DEFAULT_STEPS = 1_000_000  # the paper's budget
+SCHEDULE_DEFAULTS = {"ckpt_every": 5000, "eval_every": 0, "eval_episodes": 10}
 
 
 @dataclass
@@ -58,9 +59,11 @@ class TrainSpec:
     out: str | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
     log_every: int = 100
-    ckpt_every: int = 5000
-    eval_every: int = 0
-    eval_episodes: int = 10
+    # None: the defaults below for a new run, the run's own on --resume (given there, they change the schedule
+    # from the checkpoint on; evaluation draws from its own generators, so the training stream is unchanged)
+    ckpt_every: int | None = None
+    eval_every: int | None = None
+    eval_episodes: int | None = None
     threads: int | None = None  # None: 0 for a new run, the run's own on --resume; 0: follow the load (threads.py)
     device: str | None = None  # None: cpu for a new run, the run's own on --resume
     precision: str = "auto"  # for agents with a `precision` field (CoGHP): auto | fp32 | bf16
@@ -353,7 +356,9 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             saved = _read_run_config(run)
             own: TrainSpec = saved["spec"]
             device_given = spec.device is not None
-            spec = dataclasses.replace(own, steps=spec.steps or own.steps,
+            schedule = {k: getattr(spec, k) for k in SCHEDULE_DEFAULTS
+                        if getattr(spec, k) is not None and getattr(spec, k) != getattr(own, k)}
+            spec = dataclasses.replace(own, steps=spec.steps or own.steps, **schedule,
                                        threads=own.threads if spec.threads is None else spec.threads,
                                        device=spec.device or own.device,
                                        tensorboard=own.tensorboard and spec.tensorboard)
@@ -372,12 +377,15 @@ def train(spec: TrainSpec, resume: str | None = None, show_progress: bool = True
             np_rng = restore_rngs(payload, run / CHECKPOINT_NAME)
             _, train_ds, _ = load_dataset(spec.env_name, spec.dataset_dir)
             check_dataset(saved, spec, train_ds, run)
+            if schedule:  # the record says from which step the new schedule holds
+                saved["schedule_changes"] = [*saved.get("schedule_changes", []), {"step": payload["step"], **schedule}]
             write_json(run / "config.json", dict(saved, spec=dataclasses.asdict(spec)))  # --steps etc. given now
             if spec.threads:
                 torch.set_num_threads(spec.threads)
             return _loop(spec, run, agent, np_rng, float(payload.get("wall_time", 0.0)), train_ds, show_progress,
                          resumed=True)
-    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.train_device)
+    spec = dataclasses.replace(spec.check(), steps=spec.steps or DEFAULT_STEPS, device=spec.train_device,
+                               **{k: v for k, v in SCHEDULE_DEFAULTS.items() if getattr(spec, k) is None})
     warm = None
     if spec.warm_start:
         warm, spec = _warm_start(spec)
@@ -579,11 +587,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace the run already in --out (without it, an existing run is never touched)")
     p.add_argument("--log-every", type=int, default=100, help="append the losses to RUN/metrics.csv every N steps")
-    p.add_argument("--ckpt-every", type=int, default=5000, help="save RUN/checkpoint.pt every N steps (and at the end)")
-    p.add_argument("--eval-every", type=int, default=0,
-                   help="evaluate every N steps into RUN/eval.csv (0: off); the best-evaluated step is kept as "
+    p.add_argument("--ckpt-every", type=int, help="save RUN/checkpoint.pt every N steps (and at the end; default "
+                   f"{SCHEDULE_DEFAULTS['ckpt_every']})")
+    p.add_argument("--eval-every", type=int,
+                   help="evaluate every N steps into RUN/eval.csv (default 0: off); the best-evaluated step is kept as "
                         "RUN/best.pt (export it with: coghp export RUN/best.pt --out POLICY_DIR)")
-    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per task for periodic evaluation")
+    p.add_argument("--eval-episodes", type=int, help="episodes per task for periodic evaluation (default "
+                   f"{SCHEDULE_DEFAULTS['eval_episodes']}); with --resume, these three keep the run's own unless "
+                   "given, and given they hold from its checkpoint on (the training batches stay the same)")
     p.add_argument("--threads", type=int, help="torch CPU threads; 0 (the default) measures and follows the "
                    "machine's load, switching between all cores and one as other work comes and goes (not "
                    "bit-for-bit repeatable: give N for that); --resume keeps the run's own unless given")

@@ -2,6 +2,8 @@
 that says how it was chosen."""
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -22,6 +24,13 @@ def fake_evaluate(monkeypatch):
         "overall": SUCCESS_AT[agent.step], "tasks": {t: {"success": SUCCESS_AT[agent.step]} for t in range(1, 6)}})
 
 
+def flat(tree) -> list[torch.Tensor]:
+    """A checkpoint state's floating-point tensors in order."""
+    if isinstance(tree, dict):
+        return [t for v in tree.values() for t in flat(v)]
+    return [tree] if isinstance(tree, torch.Tensor) and tree.is_floating_point() else []
+
+
 def spec(data, out, steps: int, eval_every: int = 2) -> TrainSpec:
     return TrainSpec(env_name=ENV, steps=steps, dataset_dir=str(data), out=str(out), overrides=dict(SMALL),
                      log_every=1, ckpt_every=2, eval_every=eval_every, eval_episodes=3, threads=1,
@@ -36,8 +45,6 @@ def test_best_checkpoint_is_the_best_evaluated_step_and_survives_a_resume(tiny_p
     assert load_checkpoint(run)["step"] == 8
     # The same weights as a run of the same seed stopped at step 4 (exact batches), not the last step's.
     at4 = load_checkpoint(train(spec(tiny_pointmaze, tmp_path / "at4", 4, eval_every=0), show_progress=False))
-    flat = lambda tree: ([t for v in tree.values() for t in flat(v)] if isinstance(tree, dict)  # noqa: E731
-                         else [tree] if isinstance(tree, torch.Tensor) and tree.is_floating_point() else [])
     assert all(torch.equal(a, b) for a, b in zip(flat(at4["state"]), flat(best["state"]), strict=True))
     assert not all(torch.equal(a, b) for a, b in zip(flat(load_checkpoint(run)["state"]), flat(best["state"])))
 
@@ -52,3 +59,26 @@ def test_overwrite_clears_the_best_checkpoint(tiny_pointmaze, tmp_path, fake_eva
     assert (run / "best.pt").exists()
     train(spec(tiny_pointmaze, run, 2, eval_every=0), show_progress=False, overwrite=True)
     assert not (run / "best.pt").exists()
+
+
+def test_a_resume_can_change_the_evaluation_schedule_without_changing_the_training(tiny_pointmaze, tmp_path,
+                                                                                   monkeypatch):
+    import coghp_core.evaluate as evaluate_mod
+
+    seen = []  # (step, episodes) of every periodic evaluation
+
+    def fake(agent, env_name, episodes, **kw):
+        seen.append((agent.step, episodes))
+        return {"overall": 0.5, "tasks": {t: {"success": 0.5} for t in range(1, 6)}}
+
+    monkeypatch.setattr(evaluate_mod, "evaluate", fake)
+    run = train(spec(tiny_pointmaze, tmp_path / "run", 4), show_progress=False)
+    train(TrainSpec(env_name=ENV, steps=12, eval_every=4, eval_episodes=5), resume=str(run), show_progress=False)
+    assert seen == [(2, 3), (4, 3), (8, 5), (12, 5)]  # the old schedule to the checkpoint, the new one after it
+    config = json.loads((run / "config.json").read_text())
+    assert (config["spec"]["eval_every"], config["spec"]["eval_episodes"], config["spec"]["ckpt_every"]) == (4, 5, 2)
+    assert config["schedule_changes"] == [{"step": 4, "eval_every": 4, "eval_episodes": 5}]
+    straight = load_checkpoint(train(spec(tiny_pointmaze, tmp_path / "straight", 12, eval_every=0),
+                                     show_progress=False))
+    assert all(torch.equal(a, b) for a, b in zip(flat(straight["state"]), flat(load_checkpoint(run)["state"]),
+                                                 strict=True))
