@@ -1,5 +1,4 @@
 """The benchmark scripts run (tiny sizes on the CPU); their numbers are not asserted, their checks are."""
-import importlib.util
 import json
 import re
 import subprocess
@@ -9,16 +8,9 @@ from pathlib import Path
 import pytest
 import numpy as np
 import torch
+from benchmark_modules import benchmark_module
 
 DEVICE_CHECK = Path(__file__).resolve().parents[1] / "benchmarks" / "device_check.py"
-
-
-def benchmark_module(name: str):
-    """Import benchmarks/NAME.py (the folder is not a package) without touching sys.path."""
-    spec = importlib.util.spec_from_file_location(name, DEVICE_CHECK.parent / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_device_check_on_the_cpu_agrees_with_itself_and_reports_every_row(tmp_path):
