@@ -16,7 +16,8 @@ from typing import Any, Callable
 import torch
 
 # Results of a paired fp32/bf16 learning comparison (25 k updates, two seeds, benchmarks/results/) that
-# shows bf16 learns like fp32 on CPUs without AMX; None until one is recorded (issue 33).
+# shows bf16 learns like fp32 on CPUs without AMX. None: the one recorded (the arm, AVX-512 BF16 EPYC,
+# benchmarks/results/arm-switches-cube-single/: bf16 91.2 / 80.0 % against fp32 90.4 / 91.2 %) does not show it.
 PAIRED_COMPARISON: str | None = None
 WARMUP, TIMED = 2, 5  # updates per precision: the first ones pay for allocation and autocast caches
 MARGIN = 1.05  # bf16 must be this much faster: within it, fp32 (exact, the reference) is kept
@@ -58,7 +59,7 @@ def decide(fp32_s: float, bf16_s: float, device_type: str, amx: bool,
         return "fp32", f"bf16 is not faster here ({speedup:.2f}x fp32's update rate)"
     if device_type == "cpu" and not amx and paired_comparison is None:
         return "fp32", (f"bf16 runs {speedup:.2f}x faster here, but this CPU has no AMX and no paired fp32/bf16 "
-                        "learning comparison is recorded yet for such CPUs (issue 33): fp32 kept")
+                        "learning comparison shows yet that bf16 learns like fp32 on such CPUs (issue 33): fp32 kept")
     return "bf16", f"bf16 runs {speedup:.2f}x faster here"
 
 

@@ -604,7 +604,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="CoGHP update precision: bf16 autocast (losses and advantages in fp32) or fp32; "
                         "auto times a few updates both ways on the first batches and takes the faster (on a CPU "
-                        "without AMX fp32 until a paired fp32/bf16 learning comparison is recorded), and "
+                        "without AMX fp32 until a paired fp32/bf16 learning comparison shows bf16 learns alike), and "
                         "records both timings in RUN/config.json. Acting and evaluation are always fp32.")
     p.add_argument("--no-tensorboard", dest="tensorboard", action="store_false",
                    help="write no TensorBoard event files (metrics.csv is written either way)")
