@@ -3,7 +3,7 @@
 `probe` times a few CoGHP updates in fp32 and in bf16 autocast on the run's own first batches (on
 throwaway copies of the agent, with their own random generator, so the run itself is unchanged);
 `decide` picks the faster, except that on a CPU without AMX tiles bf16 may be chosen only once a
-paired fp32/bf16 learning comparison is recorded (`PAIRED_COMPARISON`): faster updates that learn
+paired fp32/bf16 learning comparison shows bf16 learns alike (`PAIRED_COMPARISON`): faster updates that learn
 worse are no gain. The choice, the reason and both timings go to the run's config.json.
 """
 from __future__ import annotations
