@@ -62,29 +62,27 @@ STALL_POINT, STALL_RADIUS = (19.4, 18.0), 1.0  # branch_diagnostic's defaults: t
 TASK4_START = (16.1, 20.4)  # value_horizon's: task 4's start, in the dead-end cell
 
 
-class GeodesicField:
+class GeodesicField(MazeGeodesic):
     """Continuous shortest-path lengths (maze units) from points to goal cell centres, x y first.
 
-    Needs only `maze.maze_map` (1 = wall) and `maze.ij_to_xy` (cell centres; i along y, j along x, as in
-    OGBench's mazes). Lattice node (a, b) sits at (x0 + b h, y0 + a h), x0 y0 the outer corner of cell (0, 0),
-    h = cell width / per_cell; the goal cell's centre is a node, so per_cell is even."""
+    Shares MazeGeodesic's cell geometry and per-goal-cell lazy tables; needs only `maze.maze_map` (1 = wall) and
+    `maze.ij_to_xy` (cell centres; i along y, j along x, as in OGBench's mazes). Lattice node (a, b) sits at
+    (x0 + b h, y0 + a h), x0 y0 the outer corner of cell (0, 0), h = cell width / per_cell; the goal cell's centre
+    is a node, so per_cell is even."""
 
     def __init__(self, maze, per_cell: int = 8):
         if per_cell < 2 or per_cell % 2:
             raise ValueError(f"per_cell must be even and >= 2 (the goal cell's centre is a node), got {per_cell}")
+        super().__init__(maze)
         self.walls = np.asarray(maze.maze_map) != 0
-        self.rows, self.cols = self.walls.shape
-        centre = np.asarray(maze.ij_to_xy((0, 0)), float)
-        self.unit = float(np.linalg.norm(np.subtract(maze.ij_to_xy((0, 1)), centre)))
         self.n, self.h = per_cell, self.unit / per_cell
-        self.corner = centre - self.unit / 2  # x0, y0
+        self.corner = self.origin - self.unit / 2  # x0, y0
         self.free = self._free_nodes()
         self.shape = self.free.shape  # (rows n + 1, cols n + 1)
         self.graph = self._graph()
         # For a point whose lattice square has no free corner (inside a wall): the nearest free node.
         self.nearest = distance_transform_edt(~self.free, return_distances=False, return_indices=True)
         self.table = np.full((self.rows, self.cols) + self.shape, np.inf)
-        self.tabulated = np.zeros((self.rows, self.cols), bool)
 
     def _free_nodes(self) -> np.ndarray:
         """A node is free if it touches a free lattice square, unless it touches exactly two that meet only there."""
@@ -112,11 +110,6 @@ class GeodesicField:
         return sparse.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
                                  shape=(size, size))
 
-    def cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(i, j) of the cells holding each point (the environment's `xy_to_ij`, vectorised)."""
-        ij = np.floor((np.asarray(xy, float)[..., 1::-1] - self.corner[::-1]) / self.unit).astype(int)
-        return np.clip(ij[..., 0], 0, self.rows - 1), np.clip(ij[..., 1], 0, self.cols - 1)
-
     def _tabulate(self, gi: int, gj: int) -> None:
         a, b = gi * self.n + self.n // 2, gj * self.n + self.n // 2
         if not self.free[a, b]:  # a goal cell that is a wall: from the free node nearest its centre
@@ -128,11 +121,7 @@ class GeodesicField:
     def distance(self, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         """Path length from each point (N, >= 2) to the centre of its goal's cell ((N, >= 2), or one goal)."""
         xy = np.asarray(xy, float)[:, :2]
-        goal_xy = np.broadcast_to(np.asarray(goal_xy, float)[..., :2], xy.shape)
-        gi, gj = self.cells(goal_xy)
-        for cell in set(zip(gi.tolist(), gj.tolist())):
-            if not self.tabulated[cell]:
-                self._tabulate(*cell)
+        gi, gj = self.goal_cells(np.broadcast_to(np.asarray(goal_xy, float)[..., :2], xy.shape))
         na, nb = self.shape
         u = (xy - self.corner) / self.h  # lattice coordinates (x -> b, y -> a)
         b0 = np.clip(np.floor(u[:, 0]).astype(int), 0, nb - 2)
@@ -420,6 +409,11 @@ def command_line(argv: list[str]) -> str:
     return prefix + " ".join([".venv/bin/python", "benchmarks/geodesic_continuity.py"] + [shlex.quote(a) for a in argv])
 
 
+def subset_rows(b: dict, cells) -> list[str]:
+    """One table row per SUBSETS entry of part b: its label, then `cells(metrics)` (the row's other columns)."""
+    return [f"| {label} | {cells(b['subsets'][key])} |" for key, label in SUBSETS]
+
+
 def report(d: dict) -> str:
     b, c = d["batches"], d["branch"]
     lines = ["# Geodesic continuity: MazeGeodesic (cell oracle) against a continuous geodesic field", "",
@@ -456,13 +450,11 @@ def report(d: dict) -> str:
               "| Pairs | n | Pearson r of A^h | sign of A^h differs | mean abs A^h (cell) | mean abs Delta A^h "
               "| rel. L1 of w | TV of w | share of the change | clipped (cell / field) |",
               "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for key, label in SUBSETS:
-        m = b["subsets"][key]
-        lines.append(f"| {label} | {m['pairs']} | {m['pearson']:.4f} | {m['sign_differs'] * 100:.2f} % | "
-                     f"{m['mean_abs_adv_cell']:.3f} | {m['mean_abs_delta']:.3f} | {m['weight_rel_l1'] * 100:.2f} % | "
-                     f"{m['weight_tv'] * 100:.2f} % | {m['share_of_weight_change'] * 100:.1f} % | "
-                     f"{m['clipped_cell'] * 100:.2f} % / "
-                     f"{m['clipped_field'] * 100:.2f} % |")
+    lines += subset_rows(b, lambda m: (f"{m['pairs']} | {m['pearson']:.4f} | {m['sign_differs'] * 100:.2f} % | "
+                                       f"{m['mean_abs_adv_cell']:.3f} | {m['mean_abs_delta']:.3f} | "
+                                       f"{m['weight_rel_l1'] * 100:.2f} % | {m['weight_tv'] * 100:.2f} % | "
+                                       f"{m['share_of_weight_change'] * 100:.1f} % | "
+                                       f"{m['clipped_cell'] * 100:.2f} % / {m['clipped_field'] * 100:.2f} %"))
     lo, mean, hi = b["per_batch_rel_l1"]
     ds = b["distance_s"]
     lines += ["", f"Rel. L1 of w per batch: {lo * 100:.2f} % to {hi * 100:.2f} % (mean {mean * 100:.2f} %). "
@@ -478,12 +470,11 @@ def report(d: dict) -> str:
               "| TV of w: progress only / level only "
               "| where the sign differs: mean abs A^h (cell), share of w (cell) |",
               "| --- | --- | --- | --- | --- | --- |"]
-    for key, label in SUBSETS:
-        m = b["subsets"][key]
-        lines.append(f"| {label} | {m['progress_pearson']:.4f} | {m['progress_mean_abs_delta']:.3f} | "
-                     f"{m['progress_only_rel_l1'] * 100:.2f} % / {m['level_only_rel_l1'] * 100:.2f} % | "
-                     f"{m['progress_only_tv'] * 100:.2f} % / {m['level_only_tv'] * 100:.2f} % | "
-                     f"{m['flipped_abs_adv_cell']:.3f}, {m['flipped_weight_share'] * 100:.2f} % |")
+    lines += subset_rows(b, lambda m: (f"{m['progress_pearson']:.4f} | {m['progress_mean_abs_delta']:.3f} | "
+                                       f"{m['progress_only_rel_l1'] * 100:.2f} % / "
+                                       f"{m['level_only_rel_l1'] * 100:.2f} % | "
+                                       f"{m['progress_only_tv'] * 100:.2f} % / {m['level_only_tv'] * 100:.2f} % | "
+                                       f"{m['flipped_abs_adv_cell']:.3f}, {m['flipped_weight_share'] * 100:.2f} %"))
     lines += ["", f"## c. Branch test, task {d['task']} (branch_diagnostic's split_pairs and mode_stats, pairs within "
               f"{c[0]['radius']} of the point, k = {c[0]['k']}; toward: the corridor, away: the dead end)", "",
               "| Point | geodesic | mode | pairs | mean A^h | mean weight | clipped | weight share |",

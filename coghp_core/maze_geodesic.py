@@ -34,6 +34,14 @@ class MazeGeodesic:
         ij = np.floor((np.asarray(xy, float)[..., 1::-1] - self.origin[::-1]) / self.unit + 0.5).astype(int)
         return np.clip(ij[..., 0], 0, self.rows - 1), np.clip(ij[..., 1], 0, self.cols - 1)
 
+    def goal_cells(self, goal_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(i, j) of each goal's cell, with its tables built (`_tabulate`, once per goal cell)."""
+        gi, gj = self.cells(goal_xy)
+        for cell in set(zip(gi.tolist(), gj.tolist())):
+            if not self.tabulated[cell]:
+                self._tabulate(*cell)
+        return gi, gj
+
     def _tabulate(self, gi: int, gj: int) -> None:
         goal = np.asarray(self.maze.ij_to_xy((gi, gj)), float)
         for i in range(self.rows):
@@ -46,11 +54,7 @@ class MazeGeodesic:
     def distance(self, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         """Path length from each point (N, >= 2) to its goal ((N, >= 2), or one goal for all)."""
         xy = np.asarray(xy, float)[:, :2]
-        goal_xy = np.broadcast_to(np.asarray(goal_xy, float)[..., :2], xy.shape)
-        gi, gj = self.cells(goal_xy)
-        for cell in set(zip(gi.tolist(), gj.tolist())):
-            if not self.tabulated[cell]:
-                self._tabulate(*cell)
+        gi, gj = self.goal_cells(np.broadcast_to(np.asarray(goal_xy, float)[..., :2], xy.shape))
         i, j = self.cells(xy)
         return np.linalg.norm(xy - self.next_xy[gi, gj, i, j], axis=-1) + self.unit * self.cells_left[gi, gj, i, j]
 
