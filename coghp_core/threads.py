@@ -14,6 +14,11 @@ candidate count for a short window, keeps the fastest, and tries again every `pr
 or as soon as the current count runs `slowdown` times slower than it did when chosen. A probe
 measures the current count first and drops a candidate after a few updates once it is clearly
 slower, so probing costs a few percent of the updates even when one count is several times slower.
+It compares means, not medians: under contention all cores run most calls as fast as one thread
+and a few many times slower (a stall at the barrier), so the median hides exactly the cost. It
+starts on one thread, the count that never collapses: the first probe then spends a full window
+on the cheap count and only a few calls on all cores when they are contended (starting on all cores
+cost a short `coghp eval` on a busy machine about a third of its time, `benchmarks/results/`).
 
 Changing the thread count changes the floating-point summation order of some kernels (updates
 differ at the 1e-6 level), so a run under the governor is not bit-for-bit repeatable; a fixed
@@ -59,8 +64,8 @@ class ThreadGovernor:
         self.window, self.warmup, self.probe_every, self.slowdown = window, warmup, probe_every, slowdown
         self.early_drop = early_drop
         self._set_threads = set_threads
-        self.chosen_seconds = float("inf")  # median update time of the chosen count when it was chosen
-        self._threads = self.candidates[0]
+        self.chosen_seconds = float("inf")  # mean update time of the chosen count when it was chosen
+        self._threads = self.candidates[-1]  # one thread: see the module docstring
         self._start_probe()
 
     @property
@@ -83,28 +88,28 @@ class ThreadGovernor:
         self._times.append(seconds)
         measured = len(self._times) - self.warmup
         if self._results and measured == self.early_drop:
-            median = statistics.median(self._times[self.warmup:])
-            if median > self.slowdown * min(self._results.values()):
-                self._next_candidate(median)
+            mean = statistics.fmean(self._times[self.warmup:])
+            if mean > self.slowdown * min(self._results.values()):
+                self._next_candidate(mean)
             return
         if measured < self.window:
             return
-        median = statistics.median(self._times[self.warmup:])
+        mean = statistics.fmean(self._times[self.warmup:])
         if self._results is not None:
-            self._next_candidate(median)
+            self._next_candidate(mean)
             return
         self._since_probe += measured
-        if median > self.slowdown * self.chosen_seconds:
+        if mean > self.slowdown * self.chosen_seconds:
             self._start_probe()
-            self._next_candidate(median)  # this window already measured the current count
+            self._next_candidate(mean)  # this window already measured the current count
         elif self._since_probe >= self.probe_every:
             self._start_probe()
         else:
             self._times = self._times[:self.warmup]  # the next window, without a new warm-up
 
-    def _next_candidate(self, median: float) -> None:
+    def _next_candidate(self, mean: float) -> None:
         """Record the count being probed; go on to the next one, or choose the fastest."""
-        self._results[self._threads] = median
+        self._results[self._threads] = mean
         if self._probing:
             self._use(self._probing.pop(0))
             return

@@ -25,11 +25,12 @@ class Machine:
     def _set(self, n: int) -> None:
         self.threads = n
 
-    def run(self, updates: int, load: dict[int, float]) -> list[int]:
+    def run(self, updates: int, load) -> list[int]:
+        """`load`: seconds by thread count, or a function (threads, call index) -> seconds."""
         used = []
-        for _ in range(updates):
+        for i in range(updates):
             used.append(self.threads)
-            self.governor.observe(load[self.threads])
+            self.governor.observe(load(self.threads, i) if callable(load) else load[self.threads])
         self.history += used
         return used
 
@@ -59,6 +60,27 @@ def test_governor_leaves_two_threads_soon_after_contention_starts_and_stays_off_
     assert seconds < 1.05 * 3000 * BUSY[1]  # within 5 % of always using the faster count
 
 
+def test_on_a_machine_busy_from_the_start_the_first_probe_spends_only_a_few_updates_on_two_threads():
+    m = Machine()
+    used = m.run(200, BUSY)
+    g = m.governor
+    assert used[0] == 1 and g.threads == 1
+    assert used.count(2) <= g.warmup + g.early_drop  # dropped early against one thread's window
+    assert sum(BUSY[t] for t in used) < 1.06 * 200 * BUSY[1]  # a short evaluation pays almost nothing
+
+
+def test_contended_two_threads_with_fast_typical_calls_but_stalls_lose_to_one():
+    # Measured shape of a busy 2-core VM in evaluation: most two-thread calls as fast as one thread's, every
+    # fourth stalled at the barrier; the median prefers two threads, the time spent does not.
+    def stalls(threads: int, i: int) -> float:
+        return 0.010 if threads == 1 else (0.100 if i % 4 == 0 else 0.009)
+
+    m = Machine()
+    used = m.run(500, stalls)
+    assert m.governor.threads == 1
+    assert used[100:].count(2) == 0
+
+
 def test_governor_returns_to_two_threads_when_the_machine_frees_up():
     m = Machine()
     m.run(200, BUSY)
@@ -86,8 +108,9 @@ def test_training_loop_feeds_the_governor_and_logs_its_choice(tiny_pointmaze, tm
     finally:
         torch.set_num_threads(old)
     threads = [int(r["threads"]) for r in csv.DictReader((run / "metrics.csv").open())]
-    # The probe measures all cores (window + warm-up = 22 updates), then one thread.
-    assert threads[:21] == [2] * 21 and threads[21] == 1
+    # The probe measures one thread (warm-up + window = 22 updates), then all cores (each row: the count set
+    # after its update was timed).
+    assert threads[:21] == [1] * 21 and threads[21] == 2
 
 
 def test_one_thread_policy_a_fixed_count_or_a_governor(monkeypatch):
@@ -101,7 +124,7 @@ def test_one_thread_policy_a_fixed_count_or_a_governor(monkeypatch):
         assert threads.governor_for(1) is None and torch.get_num_threads() == 1
         monkeypatch.setattr(threads, "available_cpus", lambda: 4)
         governor = threads.governor_for(0)
-        assert governor.candidates == [4, 2, 1] and torch.get_num_threads() == 4  # probing starts at all cores
+        assert governor.candidates == [4, 2, 1] and torch.get_num_threads() == 1  # probing starts on one thread
     finally:
         torch.set_num_threads(old)
     for bad in (-1, True, 1.5):
@@ -134,7 +157,7 @@ def _threads_per_call(monkeypatch, threads: int) -> list[int]:
 def test_evaluate_times_every_policy_call_into_the_governor(monkeypatch):
     seen = _threads_per_call(monkeypatch, threads=0)
     assert len(seen) == 1000
-    assert seen[:22] == [2] * 22 and seen[22] == 1  # the probe: all cores (warm-up + window), then one
+    assert seen[:22] == [1] * 22 and seen[22] == 2  # the probe: one thread (warm-up + window), then all cores
 
 
 def test_evaluate_with_a_fixed_count_keeps_it(monkeypatch):
@@ -155,7 +178,8 @@ def test_policy_with_threads_0_follows_the_load_on_act(tiny_policy_dir, monkeypa
         for _ in range(23):
             seen.append(torch.get_num_threads())
             policy.act(np.zeros(2, np.float32), np.ones(2, np.float32))
-        assert seen[:22] == [2] * 22 and seen[22] == 1
+        assert seen[:22] == [1] * 22 and seen[22] == 2
+        torch.set_num_threads(1)
         Policy.load(tiny_policy_dir, num_threads=None)  # None: the caller's setting stays
         assert torch.get_num_threads() == 1
     finally:
