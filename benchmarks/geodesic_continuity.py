@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -54,6 +53,7 @@ from scipy.sparse.csgraph import dijkstra
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from branch_diagnostic import awr_settings, bfs_path, mode_stats, split_pairs  # noqa: E402
 
+from coghp_core.machine import cpu_summary  # noqa: E402
 from coghp_core.maze_geodesic import MazeGeodesic, reference_value  # noqa: E402
 
 ISSUE_PATH = [(15.0, 20.0), (20.0, 20.0), (20.0, 12.0)]  # issue 32's example, pointmaze-medium
@@ -393,15 +393,6 @@ def branch_study(cfg, data: dict, maze, cell: MazeGeodesic, field: GeodesicField
 
 # ---- the report ------------------------------------------------------------------------------------------
 
-def cpu_model() -> str:
-    try:
-        text = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return "unknown (no lscpu)"
-    names = [line.split(":", 1)[1].strip() for line in text.splitlines() if line.startswith("Model name")]
-    return names[0] if names else "unknown"
-
-
 def command_line(argv: list[str]) -> str:
     """This run's command as a shell line, with the niceness and OMP_NUM_THREADS it runs under."""
     nice, threads = os.nice(0), os.environ.get("OMP_NUM_THREADS")
@@ -508,7 +499,7 @@ def run(args: argparse.Namespace) -> dict:
     goal_txt = f"{goal_xy.round(1).tolist()}"
     alpha, clip, _ = awr_settings(cfg)
     out = {"env": args.env, "task": args.task, "per_cell": args.per_cell, "h": field.h, "speed": cfg.oracle_speed,
-           "discount": cfg.discount, "alpha": alpha, "clip": clip, "cpu": cpu_model(), "command": args.command,
+           "discount": cfg.discount, "alpha": alpha, "clip": clip, "cpu": cpu_summary(), "command": args.command,
            "continuity": [
                continuity(f"issue 32's (15, 20) -> (20, 20) -> (20, 12) (task {args.task}'s {goal_txt})", ISSUE_PATH,
                           goal_xy, cell, field, args.step),

@@ -17,7 +17,6 @@ import argparse
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,22 +26,11 @@ import numpy as np
 import onnxruntime
 import torch
 
+from coghp_core.machine import cpu_summary
 from coghp_core.onnx_backend import OnnxPolicy, deviation, export_onnx, probe_inputs
 from coghp_core.runtime import Policy
 
 POLICIES = Path(__file__).resolve().parents[1] / "policies"
-
-
-def cpu_model() -> str:
-    """lscpu's model name, with the flags that decide which precision is fast on it."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout
-    except (OSError, subprocess.SubprocessError):
-        return platform.processor() or "unknown CPU"
-    fields = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
-    flags = fields.get("Flags", "").split()
-    extras = [f for f in ("avx512f", "avx512_bf16", "amx_tile") if f in flags]
-    return f"{fields.get('Model name', 'unknown CPU').strip()} ({', '.join(extras) or 'no AVX-512'})"
 
 
 def load_average() -> str:
@@ -83,7 +71,7 @@ def main() -> int:
     python = os.path.relpath(sys.executable) if Path(sys.executable).is_relative_to(Path.cwd()) else sys.executable
     header = [f"Command: `{shlex.join([python, *sys.argv])}` "
               f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
-              f"Machine: {cpu_model()}, {os.cpu_count()} cores, Linux {platform.release()}, "
+              f"Machine: {cpu_summary()}, {os.cpu_count()} cores, Linux {platform.release()}, "
               f"Python {platform.python_version()}, torch {torch.__version__}, onnxruntime {onnxruntime.__version__}  ",
               "Precision fp32 on both backends; batch 1; one thread each; subgoals decoded; "
               f"{args.samples} calls per backend in alternating blocks of {args.block} "

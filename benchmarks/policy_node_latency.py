@@ -38,6 +38,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
+from coghp_core.machine import cpu_summary
 from coghp_ros import interfaces as io
 
 RATES = (200, 300, 400, 500, 600, 800, 1000, 1250, 1500, 2000)
@@ -258,13 +259,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _cpu() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor()
-
-
 def _policy_line(policy: str) -> str:
     meta = json.loads((Path(policy) / "policy.json").read_text())
     cfg = meta["config"]
@@ -281,7 +275,7 @@ def _write(path: Path, args, argv: list[str], results: dict, load: tuple) -> Non
         "",
         f"Command: `{shlex.join(['.venv/bin/python', 'benchmarks/policy_node_latency.py', *argv])}` "
         f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
-        f"Machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python "
+        f"Machine: {cpu_summary()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python "
         f"{platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS).  ",
         f"Load average (1/5/15 min) {b1:.2f} / {b5:.2f} / {b15:.2f} before, {a1:.2f} / {a5:.2f} / {a15:.2f} after: "
         "anything above ~0.5 means other work shared the two cores.  ",

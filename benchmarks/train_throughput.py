@@ -13,7 +13,6 @@ modules, plus the time of its matmuls alone (the weight-streaming floor).
 from __future__ import annotations
 
 import argparse
-import platform
 import resource
 import statistics
 import tempfile
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from coghp_core.machine import cpu_summary
 from coghp_core.agents.coghp import CoGHPAgent, CoGHPConfig
 from coghp_core.data.sampling import GoalSampler, GoalSampling
 from coghp_core.nets.mlp import MLP
@@ -256,7 +256,7 @@ def main() -> None:
     batched, single = eval_speed(args.eval_episodes) if "eval" not in skip else (float("nan"), float("nan"))
     lat = runtime_latency(args.latency_samples) if "latency" not in skip else {"_policy": "-"}
     policy_path = lat.pop("_policy")
-    lines = [f"Machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads, "
+    lines = [f"Machine: {cpu_summary()}, {torch.get_num_threads()} torch threads, "
              f"torch {torch.__version__}, device {args.device}",
              f"Reference unit (fp32 3x512 MLP fwd+bwd, batch 256), alone at the start: {ref * 1e3:.2f} ms; "
              "each row's cost divides by the reference measured interleaved with that row's updates", "",

@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from coghp_core.machine import cpu_summary
+
 ENV = "pointmaze-medium-navigate-v0"
 REPO = Path(__file__).resolve().parents[1]
 COGHP = [sys.executable, "-m", "coghp_core.cli"]
@@ -72,18 +74,21 @@ def cli_rate(metrics_csv: Path, log_every: int) -> tuple[float, int]:
     return log_every * len(rows) / seconds, int(rows[-1]["threads"])
 
 
-def time_ours(dataset_dir: str, steps: int, preset: str, threads: int) -> dict:
+def time_ours(dataset_dir: str, steps: int, preset: str, threads: int, precision: str) -> dict:
     log_every = 50
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
         proc = subprocess.run([*COGHP, "train", "--env", ENV, "--dataset-dir", dataset_dir, "--out", str(run),
                                "--steps", str(steps), "--preset", preset, "--threads", str(threads), "--log-every",
-                               str(log_every), "--ckpt-every", "500", "--eval-every", "0", "--no-tensorboard"],
+                               str(log_every), "--ckpt-every", "500", "--eval-every", "0", "--precision", precision,
+                               "--no-tensorboard"],
                               cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         if proc.returncode != 0:
             raise SystemExit(f"coghp train failed: {proc.stderr.strip()[-400:]}")
         rate, last_threads = cli_rate(run / "metrics.csv", log_every)
-    return dict(side="ours", preset=preset, threads=threads, last_threads=last_threads, updates_per_s=rate)
+        trained_in = json.loads((run / "config.json").read_text())["config"]["precision"]
+    return dict(side="ours", preset=preset, threads=threads, last_threads=last_threads, precision=precision,
+                trained_in=trained_in, updates_per_s=rate)
 
 
 def time_theirs(jax_python: str, authors_dir: str, updates: int) -> dict:
@@ -103,6 +108,8 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=700, help="updates per `coghp train` timing (the first 100 skipped)")
     p.add_argument("--jax-updates", type=int, default=400, help="timed updates per JAX timing")
     p.add_argument("--presets", default="paper,authors", help="our presets to time, comma-separated")
+    p.add_argument("--precisions", default="auto",
+                   help="our --precision values to time, comma-separated (auto: what the default run picks)")
     p.add_argument("--rounds", type=int, default=1, help="alternations of the two sides")
     p.add_argument("--busy", action="store_true", help="a second `coghp train --threads 1` runs throughout")
     p.add_argument("--out", type=Path, help="append the results as JSON lines here")
@@ -122,20 +129,25 @@ def main() -> None:
     try:
         for _ in range(args.rounds):
             for preset in args.presets.split(","):
-                results.append(time_ours(args.dataset_dir, args.steps, preset, 0))
+                for precision in args.precisions.split(","):
+                    results.append(time_ours(args.dataset_dir, args.steps, preset, 0, precision))
             results.append(time_theirs(args.jax_python, args.authors_dir, args.jax_updates))
     finally:
         if load is not None:
             load.terminate()
             load.wait()
         load_dir.cleanup()
-    stamp = dict(busy=args.busy, time=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), load_1min=os.getloadavg()[0])
+    stamp = dict(cpu=cpu_summary(), busy=args.busy,
+                 time=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), load_1min=os.getloadavg()[0])
     theirs = statistics.median(r["updates_per_s"] for r in results if r["side"] == "theirs")
-    print("| side | preset | threads | updates/s | vs theirs |\n| --- | --- | --- | --- | --- |")
+    print(f"Machine: {stamp['cpu']}, {'busy' if args.busy else 'quiet'}, load {stamp['load_1min']:.2f}, "
+          f"{stamp['time']}\n")
+    print("| side | preset | precision | threads | updates/s | vs theirs |\n| --- | --- | --- | --- | --- | --- |")
     for r in results:
         r.update(stamp)
         threads = f"{r['threads']} (ended on {r['last_threads']})" if r["side"] == "ours" else r["threads"]
-        print(f"| {r['side']} | {r['preset']} | {threads} | {r['updates_per_s']:.2f} | "
+        precision = f"{r['precision']} ({r['trained_in']})" if r["side"] == "ours" else "fp32"
+        print(f"| {r['side']} | {r['preset']} | {precision} | {threads} | {r['updates_per_s']:.2f} | "
               f"{r['updates_per_s'] / theirs:.2f}x |")
     if args.out:
         with args.out.open("a") as f:

@@ -8,12 +8,13 @@ worse are no gain. The choice, the reason and both timings go to the run's confi
 """
 from __future__ import annotations
 
-import platform
 import time
 from dataclasses import asdict, dataclass
 from typing import Any, Callable
 
 import torch
+
+from coghp_core.machine import cpu_model
 
 # Results of a paired fp32/bf16 learning comparison (25 k updates, two seeds, benchmarks/results/) that
 # shows bf16 learns like fp32 on CPUs without AMX. None: the one recorded (the arm, AVX-512 BF16 EPYC,
@@ -33,18 +34,6 @@ class PrecisionChoice:
 
     def record(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def cpu_model() -> str:
-    """The CPU's model name as /proc/cpuinfo gives it (the key a measurement holds for)."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def has_amx() -> bool:
