@@ -17,8 +17,8 @@ slower, so probing costs a few percent of the updates even when one count is sev
 It compares means, not medians: under contention all cores run most calls as fast as one thread
 and a few many times slower (a stall at the barrier), so the median hides exactly the cost. It
 starts on one thread, the count that never collapses: the first probe then spends a full window
-on the cheap count and only a few calls on all cores when they are contended (starting on all cores
-cost a short `coghp eval` on a busy machine about a third of its time, `benchmarks/results/`).
+on the cheap count and only a few calls on all cores when they are contended (measured in
+benchmarks/results/train_throughput.md, "Evaluation threads on a busy machine").
 
 Changing the thread count changes the floating-point summation order of some kernels (updates
 differ at the 1e-6 level), so a run under the governor is not bit-for-bit repeatable; a fixed
