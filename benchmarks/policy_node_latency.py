@@ -12,9 +12,12 @@ answers: the policy is deterministic, so each of the distinct test observations 
 Both run twice: without visualisation subscribers, and with an RViz-like subscriber on the
 subgoals and the markers (which makes the node decode and publish the chain).
 
-    .venv/bin/python benchmarks/policy_node_latency.py --policy POLICY_DIR [--out results.md]
+    .venv/bin/python benchmarks/policy_node_latency.py --policy POLICY_DIR [--backend onnx] [--out results.md]
 
-Targets (issue 16, on a quiet machine): p50 <= 1.5 ms and p99 <= 2.5 ms with the visualisation
+`--backend onnx` runs the node with `-p backend:=onnx` on a temporary copy of the policy directory
+with its ONNX graph exported (`export_onnx` checks it against the torch runtime first).
+
+Targets (issues 16 and 33, quiet machine): p50 <= 1.5 ms and p99 <= 2.5 ms with the visualisation
 subscriber, >= 500 actions/s sustained with percentiles from the sustained run.
 """
 from __future__ import annotations
@@ -24,9 +27,11 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -137,11 +142,13 @@ def sustained(client: Client, executor, msgs: list[Float32MultiArray], rate: flo
     return n, len(client.latency), achieved, np.asarray(list(client.latency.values())) * 1e3
 
 
-def _distinct_observations(policy_dir: str, count: int) -> tuple[list[np.ndarray], np.ndarray, dict[bytes, int]]:
-    """`count` observations with pairwise different actions for one goal, and those actions."""
+def _distinct_observations(policy_dir: str, count: int, backend: str
+                           ) -> tuple[list[np.ndarray], np.ndarray, dict[bytes, int]]:
+    """`count` observations with pairwise different actions for one goal, and those actions (computed by the
+    node's backend: the two backends' actions differ in the last bits, and replies are matched by their bytes)."""
     from coghp_core.runtime import Policy
 
-    policy = Policy.load(policy_dir, num_threads=1)
+    policy = Policy.load(policy_dir, num_threads=1, backend=backend)
     rng = np.random.default_rng(0)
     goal = (np.asarray(policy.meta.goal_template, np.float32)
             + rng.uniform(-1, 1, policy.meta.goal_dim).astype(np.float32))
@@ -202,19 +209,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=3.0, help="duration of each sustained-rate step")
     parser.add_argument("--rates", type=lambda v: [int(r) for r in v.split(",")], default=list(RATES),
                         help="comma-separated sustained rates to try, rising (default: %(default)s)")
+    parser.add_argument("--backend", choices=("torch", "onnx"), default="torch",
+                        help="the node's inference backend (default: %(default)s, the node's default)")
     parser.add_argument("--domain-id", type=int, default=180 + os.getpid() % 40)
     parser.add_argument("--out", type=Path, help="write a markdown summary here")
     args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        policy = _with_onnx(args.policy, tmp) if args.backend == "onnx" else args.policy
+        return _run(args, argv, policy)
 
-    obs, goal, known = _distinct_observations(args.policy, max(int(max(args.rates) * args.seconds), 1000))
+
+def _run(args, argv: list[str], policy: str) -> int:
+    obs, goal, known = _distinct_observations(policy, max(int(max(args.rates) * args.seconds), 1000), args.backend)
     msgs = [_msg(o) for o in obs]
     load_before = os.getloadavg()
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(args.domain_id))
     # command_timeout 0: the pauses between phases would otherwise end in the fail-safe's stop action, a reply to
     # no observation; the round trip is what is measured here, the stop path has its own tests.
-    proc = subprocess.Popen([*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={args.policy}",
-                             "-p", "command_timeout:=0.0"], env=env)
+    proc = subprocess.Popen([*shlex.split(args.executable), "--ros-args", "-p", f"policy_path:={policy}",
+                             "-p", f"backend:={args.backend}", "-p", "command_timeout:=0.0"], env=env)
     rclpy.init()
     client = Client(known)
     executor = EventsExecutor()
@@ -259,12 +273,23 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _policy_line(policy: str) -> str:
+def _with_onnx(policy: str, tmp: str) -> str:
+    """A copy of the policy directory with its ONNX graph, for `-p backend:=onnx`."""
+    from coghp_core.onnx_backend import export_onnx
+
+    copy = Path(tmp) / Path(policy).name
+    shutil.copytree(policy, copy)
+    export_onnx(copy)
+    return str(copy)
+
+
+def _policy_line(policy: str, backend: str) -> str:
     meta = json.loads((Path(policy) / "policy.json").read_text())
     cfg = meta["config"]
     return (f"Policy: {meta['env_name']}, CoGHP H = {meta['num_subgoals']}, feature_dim {meta['feature_dim']}, "
             f"MLPs {'x'.join(str(d) for d in cfg['hidden_dims'])}, observation {meta['obs_dim']}, action "
-            f"{meta['action_dim']}; node defaults (event mode, 1 thread, EventsExecutor).")
+            f"{meta['action_dim']}; backend {backend}, fp32; otherwise node defaults (event mode, 1 thread, "
+            "EventsExecutor).")
 
 
 def _write(path: Path, args, argv: list[str], results: dict, load: tuple) -> None:
@@ -279,7 +304,7 @@ def _write(path: Path, args, argv: list[str], results: dict, load: tuple) -> Non
         f"{platform.python_version()}; node and client share the cores, loopback DDS (Fast DDS).  ",
         f"Load average (1/5/15 min) {b1:.2f} / {b5:.2f} / {b15:.2f} before, {a1:.2f} / {a5:.2f} / {a15:.2f} after: "
         "anything above ~0.5 means other work shared the two cores.  ",
-        _policy_line(args.policy),
+        _policy_line(args.policy, args.backend),
         "",
         "Every reply is matched to its observation (distinct observations with known actions).",
         "",

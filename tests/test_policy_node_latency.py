@@ -25,3 +25,19 @@ def test_latency_benchmark_matches_every_reply_in_both_setups(ros_env, tiny_poli
     rows = re.findall(r"\| (\d+)/s \| \d+/s \| (\d+) \| (\d+) \| ([0-9.]+) ms \| ([0-9.]+) ms \|", text)
     assert [r[0] for r in rows] == ["40", "80", "40", "80"]
     assert all(sent == got and float(p99) >= float(p50) > 0 for _, sent, got, p50, p99 in rows)
+
+
+def test_latency_benchmark_drives_the_onnx_backend_and_matches_its_replies(ros_env, tiny_policy_dir, tmp_path):
+    # Replies are matched by their bytes: the known actions must come from the node's own backend.
+    out = tmp_path / "latency.md"
+    args = ["--policy", str(tiny_policy_dir), "--backend", "onnx", "--round-trips", "30", "--seconds", "0.25",
+            "--rates", "40", "--domain-id", ros_env["ROS_DOMAIN_ID"], "--out", str(out)]
+    proc = subprocess.run([sys.executable, str(BENCH), *args], env=ros_env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "matched no pending observation" not in proc.stdout
+    text = out.read_text()
+    assert "backend onnx, fp32" in text
+    assert not (tiny_policy_dir / "policy.onnx").exists()  # the graph went to a temporary copy
+    rows = re.findall(r"\| (\d+)/s \| \d+/s \| (\d+) \| (\d+) \|", text)
+    assert [r[0] for r in rows] == ["40", "40"] and all(sent == got for _, sent, got in rows)
