@@ -7,7 +7,10 @@ load during the run lands on both. Each policy's graph is exported to a temporar
 (`export_onnx` checks it against `Policy.act` first); the largest difference between the backends
 on the timed inputs is reported next to the timings.
 
-    .venv/bin/python benchmarks/policy_act_latency.py [--policy POLICY_DIR ...] [--out results.md]
+    .venv/bin/python benchmarks/policy_act_latency.py [--policy POLICY_DIR ...] [--periods 0,2] [--out results.md]
+
+Each policy is timed back to back and at a controller's cadence (`--periods`, ms between calls):
+back to back the weights stay in the caches, paced they may be evicted between calls.
 
 Target (issue 33, on a quiet machine, fastest backend): p99 <= 1 ms.
 """
@@ -37,9 +40,15 @@ def load_average() -> str:
     return " / ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def time_backends(backends: dict[str, object], pairs: list, samples: int, block: int, warmup: int
-                  ) -> dict[str, np.ndarray]:
-    """Per backend, `samples` call times in seconds, measured in alternating blocks of `block` calls."""
+def time_backends(backends: dict[str, object], pairs: list, samples: int, block: int, warmup: int,
+                  rewarm: int = 0, period: float = 0.0) -> dict[str, np.ndarray]:
+    """Per backend, `samples` call times in seconds, measured in alternating blocks of `block` calls.
+
+    Each block starts with `rewarm` untimed calls: the first calls after the other backend ran pay for
+    its cache footprint (measured: they were every one of onnxruntime's slowest 1 %), which a
+    controller acting through one backend never does. `period` > 0 paces the timed calls at that
+    interval (sleeping in between), as a controller answering a sensor stream does; back to back
+    (0), the weights stay in the caches between calls, which they need not at a controller's cadence."""
     for policy in backends.values():
         for i in range(warmup):
             policy.act(*pairs[i % len(pairs)])
@@ -48,8 +57,14 @@ def time_backends(backends: dict[str, object], pairs: list, samples: int, block:
     for start in range(0, samples, block):
         for name, policy in backends.items():
             act, out = policy.act, times[name]
+            for i in range(start, start + rewarm):
+                act(*pairs[i % len(pairs)])
+            due = clock()
             for i in range(start, min(start + block, samples)):
                 obs, goal = pairs[i % len(pairs)]
+                if period:
+                    due += period
+                    time.sleep(max(0.0, due - clock()))
                 t0 = clock()
                 act(obs, goal)
                 out.append(clock() - t0)
@@ -63,6 +78,11 @@ def main() -> int:
     p.add_argument("--samples", type=int, default=3000, help="timed calls per backend and policy")
     p.add_argument("--block", type=int, default=100, help="calls per block before switching backend")
     p.add_argument("--warmup", type=int, default=300, help="untimed calls per backend first")
+    p.add_argument("--rewarm", type=int, default=10,
+                   help="untimed calls at the start of every block (after the other backend ran)")
+    p.add_argument("--periods", type=lambda v: [float(x) for x in v.split(",")], default=[0.0, 2.0],
+                   metavar="MS,MS", help="call cadences to time, in ms between calls: 0 = back to back, 2 = a "
+                   "500 Hz controller (default: 0,2)")
     p.add_argument("--out", metavar="FILE", help="also write the report as Markdown here")
     args = p.parse_args()
     dirs = [Path(d) for d in args.policy] if args.policy else sorted(d for d in POLICIES.iterdir()
@@ -75,9 +95,9 @@ def main() -> int:
               f"Python {platform.python_version()}, torch {torch.__version__}, onnxruntime {onnxruntime.__version__}  ",
               "Precision fp32 on both backends; batch 1; one thread each; subgoals decoded; "
               f"{args.samples} calls per backend in alternating blocks of {args.block} "
-              f"after {args.warmup} warm-up calls.",
-              "", "| policy | backend | p50 | p99 | max | mean | max difference (action / subgoals, rel.) |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+              f"after {args.warmup} warm-up calls, each block after {args.rewarm} untimed calls.",
+              "", "| policy | calls | backend | p50 | p99 | max | mean | max difference (action / subgoals, rel.) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     print("\n".join(header), flush=True)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -89,12 +109,17 @@ def main() -> int:
             pairs = probe_inputs(torch_policy.meta, 64, seed=7)
             diffs = [deviation(torch_policy.act(o, g), backends["onnxruntime"].act(o, g)) for o, g in pairs]
             diff = f"{max(x['action'] for x in diffs):.1e} / {max(x['subgoals'] for x in diffs):.1e}"
-            for name, t in time_backends(backends, pairs, args.samples, args.block, args.warmup).items():
-                ms = t * 1e3
-                row = (f"| {d.name} | {name} | {np.percentile(ms, 50):.3f} ms | {np.percentile(ms, 99):.3f} ms | "
-                       f"{ms.max():.3f} ms | {ms.mean():.3f} ms | {diff if name != 'torch' else 'reference'} |")
-                rows.append(row)
-                print(row, flush=True)
+            for period in args.periods:
+                cadence = "back to back" if not period else f"every {period:g} ms"
+                timed = time_backends(backends, pairs, args.samples, args.block, args.warmup, args.rewarm,
+                                      period * 1e-3)
+                for name, t in timed.items():
+                    ms = t * 1e3
+                    row = (f"| {d.name} | {cadence} | {name} | {np.percentile(ms, 50):.3f} ms | "
+                           f"{np.percentile(ms, 99):.3f} ms | {ms.max():.3f} ms | {ms.mean():.3f} ms | "
+                           f"{diff if name != 'torch' else 'reference'} |")
+                    rows.append(row)
+                    print(row, flush=True)
             report(args.out, header, rows, before, done=d == dirs[-1])  # after each policy: a slow run keeps its rows
     return 0
 
@@ -106,8 +131,10 @@ def report(out: str | None, header: list[str], rows: list[str], before: str, don
     if done:
         print("\n".join(footer))
     if out:
-        Path(out).write_text("\n".join(["# Policy.act latency: torch and onnxruntime backends", "",
-                                         *header, *rows, *footer, ""]))
+        tmp = Path(out).with_suffix(".tmp")
+        tmp.write_text("\n".join(["# Policy.act latency: torch and onnxruntime backends", "",
+                                  *header, *rows, *footer, ""]))
+        tmp.replace(out)
 
 
 if __name__ == "__main__":

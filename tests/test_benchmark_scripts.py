@@ -322,3 +322,45 @@ def test_compare_datasets_separates_a_shifted_dataset_from_sampling_noise(tmp_pa
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "occupancy TV between the files 0.1" in proc.stdout
+
+
+def test_act_latency_times_each_block_after_its_rewarm_calls_only(monkeypatch):
+    # A fake clock: a backend's first 3 calls after the other backend ran cost 50 units, later ones 1.
+    bench = benchmark_module("policy_act_latency")
+    now = [0.0]
+    last = [None]
+
+    class Backend:
+        def __init__(self, name):
+            self.name, self.cold = name, 0
+
+        def act(self, obs, goal):
+            if last[0] != self.name:
+                self.cold, last[0] = 3, self.name
+            now[0] += 50.0 if self.cold else 1.0
+            self.cold = max(0, self.cold - 1)
+
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: now[0])
+    backends = {"a": Backend("a"), "b": Backend("b")}
+    warm = bench.time_backends(backends, [(0, 0)], samples=50, block=10, warmup=5, rewarm=3)
+    assert {k: (len(v), set(v.tolist())) for k, v in warm.items()} == {"a": (50, {1.0}), "b": (50, {1.0})}
+    cold = bench.time_backends(backends, [(0, 0)], samples=50, block=10, warmup=5)
+    assert (cold["a"] == 50.0).sum() == 15 and (cold["b"] == 50.0).sum() == 15  # 3 of every block of 10
+
+
+def test_act_latency_paces_the_timed_calls_at_the_period(monkeypatch):
+    bench = benchmark_module("policy_act_latency")
+    now = [0.0]
+    starts = []
+
+    class Backend:
+        def act(self, obs, goal):
+            starts.append(now[0])
+            now[0] += 0.25
+
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: now[0])
+    monkeypatch.setattr(bench.time, "sleep", lambda s: now.__setitem__(0, now[0] + s))
+    times = bench.time_backends({"a": Backend()}, [(0, 0)], samples=20, block=10, warmup=0, period=2.0)
+    assert times["a"].tolist() == [0.25] * 20
+    # One call per period within each block of 10, whatever each call costs.
+    assert np.allclose(np.diff(starts[:10]), 2.0) and np.allclose(np.diff(starts[10:]), 2.0)
