@@ -96,6 +96,28 @@ def test_oracle_critic_scores_subgoals_by_the_maze_and_actions_by_the_learned_va
         oracle_agent(oracle_env="cube-single-play-v0")
 
 
+def test_a_local_oracle_scores_only_the_rows_near_its_center_and_the_learned_value_the_rest(maze):
+    from coghp_core.agents.coghp import CoGHPAgent
+
+    t = torch.tensor([[[17.5, 20.0], [14.5, 20.0]], [[14.5, 20.0], [17.0, 20.0]]])
+    # Row 0 starts at task 4's dead end (inside a radius of 2 around it), row 1 behind the wall (16 away).
+    b = {"observations": torch.tensor([[16.0, 20.0], [0.0, 20.0]]),
+         "next_observations": torch.tensor([[16.2, 20.0], [0.2, 20.0]]),
+         "actor_goals": torch.tensor([[0.0, 20.0], [0.0, 0.0]]), "subgoal_targets": t}
+    for levels in ("subgoal", "both"):
+        everywhere = oracle_agent(oracle_speed=0.2, num_subgoals=2, oracle_levels=levels)
+        local = oracle_agent(oracle_speed=0.2, num_subgoals=2, oracle_levels=levels, oracle_radius=2.0,
+                             oracle_center=(16.0, 20.0))
+        (h_all, l_all), (h_loc, l_loc) = everywhere.advantages(b), local.advantages(b)
+        h_learned, l_learned = CoGHPAgent.advantages(local, b)  # same seed, so the same value net as `everywhere`
+        torch.testing.assert_close(h_loc[0], h_all[0])
+        torch.testing.assert_close(h_loc[1], h_learned[1])
+        assert not torch.allclose(h_all[1], h_learned[1])  # so the row above is the learned value's, not the oracle's
+        torch.testing.assert_close(l_loc, torch.stack([l_all[0], l_learned[1]]))
+    with pytest.raises(ConfigError, match="oracle_center"):
+        oracle_agent(oracle_radius=3.0)
+
+
 def test_oracle_critic_trains_coghps_value_bit_for_bit_and_a_different_subgoal_head(tiny_pointmaze):
     _, data, _ = load_dataset("pointmaze-medium-navigate-v0", str(tiny_pointmaze))
     oracle = oracle_agent()

@@ -11,8 +11,10 @@ is still trained as in CoGHP (phi is the latent space, A^l uses it); under the a
 is bit for bit the value of a `coghp` run with the same seed. So a run of this agent answers: with
 subgoal weights from a value that ranks the branch right, does the chain stop stalling? With
 `oracle_levels = "both"` the action's advantage A^l = V_ref(s', s_1) - V_ref(s, s_1) comes from the
-oracle too, which asks the same of the step toward the nearest subgoal. It reads
-privileged state (x, y and the maze), so its policies are for analysis, not deployment.
+oracle too, which asks the same of the step toward the nearest subgoal. With `oracle_radius` > 0 the
+oracle scores only the rows whose state s lies within that distance of `oracle_center` (x, y), the
+learned value the rest: does the oracle need to fix the ranking everywhere, or only at the branch? It
+reads privileged state (x, y and the maze), so its policies are for analysis, not deployment.
 """
 from __future__ import annotations
 
@@ -31,6 +33,8 @@ class CoGHPOracleConfig(CoGHPConfig):
     oracle_env: str = "pointmaze-medium-navigate-v0"  # the maze whose BFS oracle scores the subgoals
     oracle_levels: str = "subgoal"  # "subgoal": A^h from the oracle; "both": A^l = V_ref(s', s_1) - V_ref(s, s_1) too
     oracle_speed: float = 0.191  # units per step: the pointmaze navigate data's mean speed (medium 0.191, large 0.190)
+    oracle_radius: float = 0.0  # > 0: the oracle scores only rows with ||xy(s) - oracle_center|| <= radius; 0: all
+    oracle_center: tuple[float, ...] = ()  # (x, y), required with oracle_radius > 0
 
     def validate(self) -> "CoGHPOracleConfig":
         super().validate()
@@ -41,6 +45,9 @@ class CoGHPOracleConfig(CoGHPConfig):
             raise ConfigError(f"oracle_levels must be subgoal or both, got {self.oracle_levels!r}")
         if self.oracle_speed <= 0:
             raise ConfigError(f"oracle_speed must be positive, got {self.oracle_speed}")
+        if self.oracle_radius < 0 or (self.oracle_radius > 0 and len(self.oracle_center) != 2):
+            raise ConfigError(f"oracle_radius {self.oracle_radius} needs oracle_radius >= 0 and, when > 0, "
+                              f"oracle_center = [x, y] (got {list(self.oracle_center)})")
         return self
 
 
@@ -66,15 +73,25 @@ class CoGHPOracleAgent(CoGHPAgent):
     def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
                    phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """A^h from the oracle's reference value (B, H) far->near; A^l from the learned value, as in CoGHP, or
-        with oracle_levels "both" from the reference value too."""
+        with oracle_levels "both" from the reference value too; with oracle_radius > 0 only for the rows near
+        oracle_center, the learned value's elsewhere."""
+        cfg = self.cfg
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         bsz, h = targets.shape[:2]
+        local = cfg.oracle_radius > 0
+        learned = super().advantages(b, phi_goal, phi_near) if local or cfg.oracle_levels != "both" else None
         v = self.reference_value(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
                                  torch.cat([goals, goals.repeat_interleave(h, 0)]))
-        if self.cfg.oracle_levels == "both":
+        adv_h = v[bsz:].view(bsz, h) - v[:bsz, None]
+        if cfg.oracle_levels == "both":
             near = targets[:, -1] if h else goals  # s_1, the action's goal
             v_l = self.reference_value(torch.cat([b["next_observations"], obs]), torch.cat([near, near]))
             adv_l = v_l[:bsz] - v_l[bsz:]
         else:  # A^l from the learned value, as in CoGHP
-            adv_l = super().advantages(b, phi_goal, phi_near)[1]
-        return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
+            adv_l = learned[1]
+        if local:
+            center = torch.tensor(cfg.oracle_center, dtype=obs.dtype, device=obs.device)
+            inside = (obs[:, :2] - center).norm(dim=1) <= cfg.oracle_radius
+            adv_h = torch.where(inside[:, None], adv_h, learned[0])
+            adv_l = torch.where(inside, adv_l, learned[1])
+        return adv_h, adv_l
