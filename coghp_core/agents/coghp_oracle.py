@@ -93,5 +93,6 @@ class CoGHPOracleAgent(CoGHPAgent):
             center = torch.tensor(cfg.oracle_center, dtype=obs.dtype, device=obs.device)
             inside = (obs[:, :2] - center).norm(dim=1) <= cfg.oracle_radius
             adv_h = torch.where(inside[:, None], adv_h, learned[0])
-            adv_l = torch.where(inside, adv_l, learned[1])
+            if cfg.oracle_levels == "both":  # otherwise A^l is the learned value's on every row already
+                adv_l = torch.where(inside, adv_l, learned[1])
         return adv_h, adv_l
