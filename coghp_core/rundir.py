@@ -62,6 +62,8 @@ class RunLock:
         return self
 
     def __exit__(self, *exc) -> None:
+        self._file.truncate(0)  # a lock file left behind names no holder (the file itself stays: see flock(2))
+        self._file.flush()
         fcntl.flock(self._file, fcntl.LOCK_UN)
         self._file.close()
 

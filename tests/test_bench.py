@@ -183,10 +183,13 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
                 os.kill(pid, signal.SIGKILL)
     assert bench_proc.returncode == 130, output
     assert f"stopped {ENV} GCBC seed 0" in output
+    assert "GCBC seed 1" not in output and "GCBC seed 2" not in output  # queued: not "stopped", they never ran
+    assert "1 running cell checkpointed; the same command resumes it and runs the other 2 unfinished cells" in output
     with pytest.raises(ProcessLookupError):
         os.kill(train_pid, 0)  # the cell's `coghp train` ended with the bench
     with RunLock(run):  # ... and holds no lock
         pass
+    assert (run / ".lock").read_text() == ""  # nor does the lock file left behind name a holder
     step = load_checkpoint(run)["step"]
     assert 0 < step < 1_000_000
     assert f"stopped at step {step}; checkpoint saved" in (run / "log.txt").read_text()  # at its next update

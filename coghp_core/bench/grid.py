@@ -95,7 +95,11 @@ class CellBusy(RunError):
 
 
 class CellStopped(RunError):
-    """A signal stopped the grid before or while this cell ran (its run resumes next time)."""
+    """A signal stopped the grid while this cell ran (its run resumes next time)."""
+
+
+class CellNotStarted(CellStopped):
+    """A signal stopped the grid before this queued cell started (nothing of it was made)."""
 
 
 class GridStop:
@@ -131,7 +135,7 @@ class GridStop:
         kwargs["env"] = child_env(kwargs.get("env", os.environ))
         with self._lock:  # no child starts after the handler has signalled the running ones
             if self.signum:
-                raise CellStopped("stopped by a signal")
+                raise CellStopped("stopped by a signal before its next process")
             proc = subprocess.Popen(cmd, start_new_session=True, **kwargs)
             self._children.add(proc)
         try:
@@ -221,21 +225,30 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
     echo(f"{suite.name}: {len(cells(suite))} cells, {skipped} finished, {len(todo)} to run")
     errors: list[str] = []
     done: list[Cell] = []
+    stopped: list[Cell] = []  # cells a signal stopped while they ran
     with STOP:
         for phase in (True, False):
             if STOP.signum:
                 break
             _run_phase(suite, out, [c for c in todo if c.trains == phase], jobs, ray_address, device, echo, errors,
-                       done)
+                       done, stopped)
     if STOP.signum:
-        echo(f"stopped by signal {STOP.signum}: the running cells checkpointed; the same command resumes them")
+        unfinished = len(todo) - len(done)
+        echo(f"stopped by signal {STOP.signum}: {len(stopped)} running {_cells(len(stopped))} checkpointed; the same "
+             f"command resumes {'it' if len(stopped) == 1 else 'them'} and runs the other "
+             f"{unfinished - len(stopped)} unfinished {_cells(unfinished - len(stopped))}")
         raise Interrupted(STOP.signum)
     return done, errors
 
 
+def _cells(n: int) -> str:
+    return "cell" if n == 1 else "cells"
+
+
 def _run_phase(suite: Suite, out: Path, batch: list[Cell], jobs: int, ray_address: str | None, device: str, echo,
-               errors: list[str], done: list[Cell]) -> None:
-    """Run one phase's cells (all training cells, or all re-evaluations), appending to `errors` and `done`."""
+               errors: list[str], done: list[Cell], stopped: list[Cell]) -> None:
+    """Run one phase's cells (all training cells, or all re-evaluations), appending to `errors`, `done` and
+    `stopped`; a queued cell a signal kept from starting is in none of them."""
     if batch and not batch[0].trains:  # a re-evaluation needs its source cell finished
         ready = [c for c in batch if finished(Cell(c.env, c.run_method, c.seed, suite), out) is not None]
         for c in [c for c in batch if c not in ready]:
@@ -245,7 +258,10 @@ def _run_phase(suite: Suite, out: Path, batch: list[Cell], jobs: int, ray_addres
         return
 
     def report(c: Cell, res) -> None:
+        if isinstance(res, CellNotStarted):
+            return  # the closing line counts it
         if isinstance(res, CellStopped):
+            stopped.append(c)
             echo(f"stopped {c.env} {c.method.label} seed {c.seed}")
         elif isinstance(res, CellBusy):
             echo(f"skipped {c.env} {c.method.label} seed {c.seed}: {res}")
@@ -266,7 +282,7 @@ def _run_phase(suite: Suite, out: Path, batch: list[Cell], jobs: int, ray_addres
 
 def _safe_run(cell: Cell, out: Path, device: str = "cpu"):
     if STOP.signum:  # a queued cell after a signal: not even its folder is made
-        return CellStopped("stopped by a signal before it started")
+        return CellNotStarted("stopped by a signal before it started")
     try:
         return run_cell(cell, out, device)
     except Exception as exc:  # one failed cell must not stop the grid
