@@ -1,11 +1,12 @@
-"""Batch-1 action latency of the two runtime backends: torch `Policy.act` and onnxruntime `OnnxPolicy.act`.
+"""Batch-1 action latency of the runtime backends: torch `Policy.act`, and onnxruntime `OnnxPolicy.act` on
+the fp32 graph and on its int8 twin.
 
-One thread each (torch.set_num_threads(1); onnxruntime intra_op_num_threads=1), fp32, the same
+One thread each (torch.set_num_threads(1); onnxruntime intra_op_num_threads=1), the same
 observation/goal pairs, with the subgoal chain decoded (what policy_node does for a visualising
 subscriber). The backends run in alternating blocks of calls, so that a change in the machine's
-load during the run lands on both. Each policy's graph is exported to a temporary directory
-(`export_onnx` checks it against `Policy.act` first); the largest difference between the backends
-on the timed inputs is reported next to the timings.
+load during the run lands on all. Each policy's graphs are exported to a temporary directory
+(`export_onnx` checks them against `Policy.act` first); the largest difference from torch on the
+timed inputs is reported next to the timings.
 
     .venv/bin/python benchmarks/policy_act_latency.py [--policy POLICY_DIR ...] [--periods 0,2] [--out results.md]
 
@@ -93,7 +94,7 @@ def main() -> int:
               f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})  ",
               f"Machine: {cpu_summary()}, {os.cpu_count()} cores, Linux {platform.release()}, "
               f"Python {platform.python_version()}, torch {torch.__version__}, onnxruntime {onnxruntime.__version__}  ",
-              "Precision fp32 on both backends; batch 1; one thread each; subgoals decoded; "
+              "Precision fp32, onnxruntime int8: int8 matrix weights; batch 1; one thread each; subgoals decoded; "
               f"{args.samples} calls per backend in alternating blocks of {args.block} "
               f"after {args.warmup} warm-up calls, each block after {args.rewarm} untimed calls.",
               "", "| policy | calls | backend | p50 | p99 | max | mean | max difference (action / subgoals, rel.) |",
@@ -104,11 +105,15 @@ def main() -> int:
         for d in dirs:
             torch_policy = Policy.load(d, num_threads=1)
             torch.set_num_threads(1)  # whatever Policy.load's thread policy chose
-            model = export_onnx(torch_policy, Path(tmp) / f"{d.name}.onnx")
-            backends = {"torch": torch_policy, "onnxruntime": OnnxPolicy.load(d, num_threads=1, model=model)}
+            backends = {"torch": torch_policy}
+            for name, int8 in (("onnxruntime", False), ("onnxruntime int8", True)):
+                model = export_onnx(torch_policy, Path(tmp) / f"{d.name}{'-int8' if int8 else ''}.onnx", int8=int8)
+                backends[name] = OnnxPolicy.load(d, num_threads=1, model=model)
             pairs = probe_inputs(torch_policy.meta, 64, seed=7)
-            diffs = [deviation(torch_policy.act(o, g), backends["onnxruntime"].act(o, g)) for o, g in pairs]
-            diff = f"{max(x['action'] for x in diffs):.1e} / {max(x['subgoals'] for x in diffs):.1e}"
+            diff = {"torch": "reference"}
+            for name in list(backends)[1:]:
+                devs = [deviation(torch_policy.act(o, g), backends[name].act(o, g)) for o, g in pairs]
+                diff[name] = f"{max(x['action'] for x in devs):.1e} / {max(x['subgoals'] for x in devs):.1e}"
             for period in args.periods:
                 cadence = "back to back" if not period else f"every {period:g} ms"
                 timed = time_backends(backends, pairs, args.samples, args.block, args.warmup, args.rewarm,
@@ -117,7 +122,7 @@ def main() -> int:
                     ms = t * 1e3
                     row = (f"| {d.name} | {cadence} | {name} | {np.percentile(ms, 50):.3f} ms | "
                            f"{np.percentile(ms, 99):.3f} ms | {ms.max():.3f} ms | {ms.mean():.3f} ms | "
-                           f"{diff if name != 'torch' else 'reference'} |")
+                           f"{diff[name]} |")
                     rows.append(row)
                     print(row, flush=True)
             report(args.out, header, rows, before, done=d == dirs[-1])  # after each policy: a slow run keeps its rows
@@ -132,7 +137,7 @@ def report(out: str | None, header: list[str], rows: list[str], before: str, don
         print("\n".join(footer))
     if out:
         tmp = Path(out).with_suffix(".tmp")
-        tmp.write_text("\n".join(["# Policy.act latency: torch and onnxruntime backends", "",
+        tmp.write_text("\n".join(["# Policy.act latency: torch and onnxruntime (fp32, int8) backends", "",
                                   *header, *rows, *footer, ""]))
         tmp.replace(out)
 

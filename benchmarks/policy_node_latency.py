@@ -14,8 +14,9 @@ subgoals and the markers (which makes the node decode and publish the chain).
 
     .venv/bin/python benchmarks/policy_node_latency.py --policy POLICY_DIR [--backend onnx] [--out results.md]
 
-`--backend onnx` runs the node with `-p backend:=onnx` on a temporary copy of the policy directory
-with its ONNX graph exported (`export_onnx` checks it against the torch runtime first).
+`--backend onnx` (or `onnx-int8`) runs the node with `-p backend:=onnx` (`onnx-int8`) on a temporary copy
+of the policy directory with that ONNX graph exported (`export_onnx` checks it against the torch runtime
+first).
 
 Targets (issues 16 and 33, quiet machine): p50 <= 1.5 ms and p99 <= 2.5 ms with the visualisation
 subscriber, >= 500 actions/s sustained with percentiles from the sustained run.
@@ -44,8 +45,10 @@ from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from coghp_core.machine import cpu_summary
+from coghp_core.runtime import BACKENDS
 from coghp_ros import interfaces as io
 
+WEIGHTS = {"torch": "fp32", "onnx": "fp32", "onnx-int8": "int8 weights"}
 RATES = (200, 300, 400, 500, 600, 800, 1000, 1250, 1500, 2000)
 STATUS = "policy_node: policy"
 
@@ -209,13 +212,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=3.0, help="duration of each sustained-rate step")
     parser.add_argument("--rates", type=lambda v: [int(r) for r in v.split(",")], default=list(RATES),
                         help="comma-separated sustained rates to try, rising (default: %(default)s)")
-    parser.add_argument("--backend", choices=("torch", "onnx"), default="torch",
+    parser.add_argument("--backend", choices=BACKENDS, default="torch",
                         help="the node's inference backend (default: %(default)s, the node's default)")
     parser.add_argument("--domain-id", type=int, default=180 + os.getpid() % 40)
     parser.add_argument("--out", type=Path, help="write a markdown summary here")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        policy = _with_onnx(args.policy, tmp) if args.backend == "onnx" else args.policy
+        policy = args.policy if args.backend == "torch" else _with_onnx(args.policy, tmp, args.backend)
         return _run(args, argv, policy)
 
 
@@ -273,13 +276,13 @@ def _run(args, argv: list[str], policy: str) -> int:
     return 0
 
 
-def _with_onnx(policy: str, tmp: str) -> str:
-    """A copy of the policy directory with its ONNX graph, for `-p backend:=onnx`."""
+def _with_onnx(policy: str, tmp: str, backend: str) -> str:
+    """A copy of the policy directory with the ONNX graph of `backend` (onnx or onnx-int8)."""
     from coghp_core.onnx_backend import export_onnx
 
     copy = Path(tmp) / Path(policy).name
     shutil.copytree(policy, copy)
-    export_onnx(copy)
+    export_onnx(copy, int8=backend == "onnx-int8")
     return str(copy)
 
 
@@ -288,8 +291,8 @@ def _policy_line(policy: str, backend: str) -> str:
     cfg = meta["config"]
     return (f"Policy: {meta['env_name']}, CoGHP H = {meta['num_subgoals']}, feature_dim {meta['feature_dim']}, "
             f"MLPs {'x'.join(str(d) for d in cfg['hidden_dims'])}, observation {meta['obs_dim']}, action "
-            f"{meta['action_dim']}; backend {backend}, fp32; otherwise node defaults (event mode, 1 thread, "
-            "EventsExecutor).")
+            f"{meta['action_dim']}; backend {backend}, {WEIGHTS[backend]}; otherwise node defaults (event mode, "
+            "1 thread, EventsExecutor).")
 
 
 def _write(path: Path, args, argv: list[str], results: dict, load: tuple) -> None:

@@ -26,6 +26,7 @@ from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import CheckpointError, ConfigError
 from coghp_core.policy_format import is_policy_dir
+from coghp_core.runtime import BACKENDS, Policy
 from coghp_core.shipped import shipped_or_path
 from coghp_core.threads import THREADS_HELP, check_threads, governed, governor_for
 
@@ -91,19 +92,24 @@ def check_policy_fits_env(meta, env_name: str) -> None:
 
 
 def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, subgoal_noise: float = 0.0,
-                   env_name: str | None = None) -> Evaluable:
+                   env_name: str | None = None, backend: str = "torch") -> Evaluable:
     """A run directory, its checkpoint.pt, or a policy directory made by `coghp export` (a policy is
     checked against `env_name`, by default its own; a bare name not found as a path may name a shipped
-    policy, e.g. pointmaze-medium-navigate)."""
+    policy, e.g. pointmaze-medium-navigate). `backend` (a policy directory's): see `Policy.load`."""
     path = shipped_or_path(path)
     if subgoal_noise < 0:
         raise ConfigError(f"--subgoal-noise must be at least 0, got {subgoal_noise}")
     if is_policy_dir(path) and subgoal_noise:
         raise ConfigError(f"--subgoal-noise needs the run that made {path} (its checkpoint), not the exported policy")
+    if backend != "torch":
+        if not is_policy_dir(path):
+            raise ConfigError(f"--backend {backend} acts through an exported policy's graph, and {path} is not one: "
+                              f"coghp export {path} --out DIR --{backend}, then coghp eval DIR --backend {backend}")
+        if temperature > 0:
+            raise ConfigError(f"--backend {backend} acts at temperature 0 only: drop --temperature, or use the "
+                              "torch backend")
     if is_policy_dir(path):
-        from coghp_core.runtime import Policy
-
-        policy = Policy.load(path, num_threads=None)  # None: evaluate() runs the thread policy
+        policy = Policy.load(path, num_threads=None, backend=backend)  # None: evaluate() runs the thread policy
         m = policy.meta
         check_policy_fits_env(m, env_name or m.env_name)
         return Evaluable(policy_act_fn(policy, temperature, seed), m.env_name, m.agent, m.training_step)
@@ -237,6 +243,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", dest="json_out", help="write the results as JSON here")
     p.add_argument("--env", dest="env_name", help="evaluate on another env than the one trained on")
     p.add_argument("--threads", type=int, default=0, help=THREADS_HELP)
+    p.add_argument("--backend", choices=BACKENDS, default="torch",
+                   help="an exported policy's inference backend (default: %(default)s, the reference): onnx or "
+                        "onnx-int8 evaluate the graph a robot would run (python -m coghp_core.onnx_backend "
+                        "POLICY_DIR [--int8] writes it)")
     p.add_argument("--subgoal-noise", type=float, default=0.0, metavar="SIGMA",
                    help="add N(0, SIGMA^2) to every generated subgoal latent (hierarchical agents, from a run; "
                         "the paper's -noise ablation)")
@@ -259,11 +269,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json_out:
         check_json_target(Path(args.json_out))
     check_threads(args.threads)  # before minutes of loading and evaluating
-    source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise, args.env_name)
+    source = load_evaluable(args.run_path, args.temperature, args.seed, args.subgoal_noise, args.env_name,
+                            args.backend)
     env_name = args.env_name or source.env_name
     result = evaluate(source.act, env_name, tasks=parse_tasks(args.tasks), episodes=args.episodes, seed=args.seed,
                       temperature=args.temperature, batched=not args.unbatched, threads=args.threads)
     result["step"] = source.step
+    if args.backend != "torch":
+        result["backend"] = args.backend
     if args.subgoal_noise:
         result["subgoal_noise"] = args.subgoal_noise
     print(format_table(result))

@@ -232,15 +232,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--onnx", action="store_true",
                    help="also write POLICY_DIR/policy.onnx for the onnxruntime backend (CoGHP, temperature 0), "
                         "checked against the torch runtime before it is written")
+    p.add_argument("--onnx-int8", action="store_true",
+                   help="also write POLICY_DIR/policy.int8.onnx, the same graph with int8 weights (backend "
+                        "onnx-int8, the fastest paced); measure its success with coghp eval POLICY_DIR --backend "
+                        "onnx-int8")
 
 
 def run(args: argparse.Namespace) -> int:
+    from coghp_core.onnx_backend import GRAPHS, export_onnx  # onnxruntime itself only if a graph is written
+
     out = export(args.run_path, args.out)
     # A graph left from an earlier export would sit beside new weights: rewrite it too (it is refused by checksum).
-    if args.onnx or (out / "policy.onnx").exists():
-        from coghp_core.onnx_backend import export_onnx
-
-        export_onnx(out)
+    for backend, asked in (("onnx", args.onnx), ("onnx-int8", args.onnx_int8)):
+        if asked or (out / GRAPHS[backend]).exists():
+            export_onnx(out, int8=backend == "onnx-int8")
     size = sum(f.stat().st_size for f in out.iterdir()) / 1e6
     print(f"exported {args.run_path} -> {out} ({size:.1f} MB)")
     return 0

@@ -13,12 +13,24 @@ policy.onnx, batch 1, float32: inputs `observation` (1, obs_dim) and `goal` (1, 
 far -> near as in `PolicyOutput`. Its metadata records the SHA-256 of the weights it was made from,
 so a policy.onnx left behind by a re-export of weights.safetensors is refused on load.
 
-    python -m coghp_core.onnx_backend POLICY_DIR     # writes POLICY_DIR/policy.onnx
+POLICY_DIR/policy.int8.onnx (`--int8`, backend `onnx-int8`) is the same graph with its matrix weights in
+int8 (onnxruntime's dynamic quantisation: a scale per output channel; activations quantised per call).
+Paced like a controller, a batch-1 action is memory-bound on its weights (issue 33), and int8 holds a
+quarter of fp32's bytes. It is not a rounding of torch: actions move by a few hundredths (more on the
+ant), so its export check is only a sanity bound, and whether a policy still reaches its goals is
+measured with `coghp eval POLICY_DIR --backend onnx-int8`. The integer kernels differ between CPUs
+(with or without VNNI), so measure on the machine that will run it.
+
+    python -m coghp_core.onnx_backend POLICY_DIR          # writes POLICY_DIR/policy.onnx
+    python -m coghp_core.onnx_backend POLICY_DIR --int8   # writes POLICY_DIR/policy.int8.onnx
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
+import logging
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -32,10 +44,15 @@ from coghp_core.policy_format import PolicyMeta, read_meta
 from coghp_core.runtime import Policy, PolicyOutput
 
 ONNX_NAME = "policy.onnx"
+INT8_NAME = "policy.int8.onnx"
+GRAPHS = {"onnx": ONNX_NAME, "onnx-int8": INT8_NAME}  # the graph each onnxruntime backend of Policy.load runs
 INPUTS = ("observation", "goal")
 OUTPUTS = ("action", "subgoals", "latents")
 OPSET = 17  # LayerNormalization is native from 17; onnxruntime 1.32 runs it
 TOLERANCE = 1e-5  # export check: actions absolute, subgoals and latents relative to their largest magnitude
+# int8's sanity bound, as a share of each action dimension's range: a working quantisation stays well inside
+# it on the shipped policies' probe inputs (at most 16 %, the ant's 0.31 of 2), a broken one does not.
+INT8_ACTION_BOUND = 0.25
 _SHA_KEY = "coghp_weights_sha256"
 
 
@@ -94,6 +111,33 @@ def onnx_bytes(policy: Policy) -> bytes:
     return model.SerializeToString()
 
 
+def int8_bytes(model: bytes) -> bytes:
+    """`model` (from `onnx_bytes`) with its MatMul weights quantised to int8, its metadata kept."""
+    import onnx
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    with tempfile.TemporaryDirectory() as tmp, _quiet_quantizer():
+        src, dst = Path(tmp) / "fp32.onnx", Path(tmp) / "int8.onnx"
+        src.write_bytes(model)
+        quantize_dynamic(str(src), str(dst), weight_type=QuantType.QInt8, per_channel=True)
+        quantized = onnx.load(str(dst))
+    del quantized.metadata_props[:]  # exactly the source's: the weights' checksum names the fp32 weights
+    quantized.metadata_props.extend(onnx.load_from_string(model).metadata_props)
+    return quantized.SerializeToString()
+
+
+@contextlib.contextmanager
+def _quiet_quantizer():
+    """The quantiser logs an advice to pre-process models on the root logger; for this graph it changes nothing."""
+    root = logging.getLogger()
+    level = root.level
+    root.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        root.setLevel(level)
+
+
 def probe_inputs(meta: PolicyMeta, n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     """`n` (observation, goal) pairs around the goal template: unit noise, x/y within 20 of the template's."""
     rng = np.random.default_rng(seed)
@@ -118,22 +162,33 @@ def deviation(ref: PolicyOutput, out: PolicyOutput) -> dict[str, float]:
             "latents": rel(ref.latents, out.latents)}
 
 
-def export_onnx(policy: Policy | str | Path, out: str | Path | None = None) -> Path:
+def export_onnx(policy: Policy | str | Path, out: str | Path | None = None, int8: bool = False) -> Path:
     """Write the ONNX acting graph of a CoGHP policy (a loaded `Policy` or a policy directory) and return its path.
 
-    `out` defaults to POLICY_DIR/policy.onnx (it is required when `policy` is a loaded Policy). The file
-    is checked against `Policy.act` on a few inputs before it is renamed into place.
+    `out` defaults to POLICY_DIR/policy.onnx, or policy.int8.onnx with `int8` (it is required when
+    `policy` is a loaded Policy). The file is checked against `Policy.act` on a few inputs before it is
+    renamed into place: to rounding, or for int8 within INT8_ACTION_BOUND of the action range.
     """
     if not isinstance(policy, Policy):
-        out = Path(policy) / ONNX_NAME if out is None else out
+        out = Path(policy) / (INT8_NAME if int8 else ONNX_NAME) if out is None else out
         policy = Policy.load(policy)
     elif out is None:
         raise ValueError("export_onnx(policy) of a loaded Policy needs out=PATH (the policy does not know its dir)")
     out = Path(out)
     data = onnx_bytes(policy)
+    if int8:
+        data = int8_bytes(data)
     check = OnnxPolicy(policy.meta, data)
+    span = np.asarray(policy.meta.action_high, np.float32) - np.asarray(policy.meta.action_low, np.float32)
     for obs, goal in probe_inputs(policy.meta, 4):
-        worst = {k: v for k, v in deviation(policy.act(obs, goal), check.act(obs, goal)).items() if v > TOLERANCE}
+        ref, got = policy.act(obs, goal), check.act(obs, goal)
+        if int8:
+            moved = float((np.abs(ref.action - got.action) / span).max())
+            if moved > INT8_ACTION_BOUND:
+                raise CheckpointError(f"the int8 graph moves actions by {moved:.0%} of their range (bound "
+                                      f"{INT8_ACTION_BOUND:.0%}): this policy does not quantise; use the onnx backend")
+            continue
+        worst = {k: v for k, v in deviation(ref, got).items() if v > TOLERANCE}
         if worst:
             raise CheckpointError(f"the ONNX graph differs from the torch runtime ({worst}): this policy's "
                                   "config does not export; act through the torch backend")
@@ -184,7 +239,9 @@ class OnnxPolicy(Policy):
         meta = read_meta(path)
         model = Path(path) / ONNX_NAME if model is None else Path(model)
         if not model.is_file():
-            raise CheckpointError(f"{model} does not exist: export it with python -m coghp_core.onnx_backend {path}")
+            flag = " --int8" if model.name == INT8_NAME else ""
+            raise CheckpointError(f"{model} does not exist: export it with python -m coghp_core.onnx_backend "
+                                  f"{path}{flag}")
         return cls(meta, model, num_threads, where=str(model))
 
     def act(self, observation: np.ndarray, goal: np.ndarray, temperature: float = 0.0,
@@ -211,13 +268,19 @@ class OnnxPolicy(Policy):
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m coghp_core.onnx_backend", description=__doc__.splitlines()[0])
     p.add_argument("policy_dir", metavar="POLICY_DIR", help="an exported CoGHP policy (coghp export RUN --out DIR)")
-    p.add_argument("--out", metavar="FILE", help="where to write the graph (default POLICY_DIR/policy.onnx)")
+    p.add_argument("--out", metavar="FILE",
+                   help=f"where to write the graph (default POLICY_DIR/{ONNX_NAME}, or {INT8_NAME} with --int8)")
+    p.add_argument("--int8", action="store_true",
+                   help="int8 matrix weights (backend onnx-int8): a quarter of the bytes, actions within a few "
+                        "hundredths; check its success with coghp eval POLICY_DIR --backend onnx-int8")
     args = p.parse_args(argv)
     try:
-        out = export_onnx(args.policy_dir, args.out)
+        out = export_onnx(args.policy_dir, args.out, int8=args.int8)
     except CoGHPError as exc:
         p.exit(2, f"error: {exc}\n")
-    print(f"exported {args.policy_dir} -> {out} ({out.stat().st_size / 1e6:.1f} MB), checked against Policy.act")
+    checked = ("within the int8 bound of Policy.act; measure its success with coghp eval "
+               f"{args.policy_dir} --backend onnx-int8") if args.int8 else "checked against Policy.act"
+    print(f"exported {args.policy_dir} -> {out} ({out.stat().st_size / 1e6:.1f} MB), {checked}")
     return 0
 
 

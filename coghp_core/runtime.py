@@ -29,7 +29,7 @@ from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
 from coghp_core.shipped import resolve_policy
 from coghp_core.threads import governor_for
 
-BACKENDS = ("torch", "onnx")  # what Policy.load(backend=...) and policy_node's `backend` accept
+BACKENDS = ("torch", "onnx", "onnx-int8")  # what Policy.load(backend=...), policy_node and coghp eval accept
 
 
 @dataclass(frozen=True)
@@ -334,15 +334,16 @@ class Policy:
         for the duration of the call, so do not run other torch work on other threads meanwhile.
 
         `backend="onnx"` acts through onnxruntime on POLICY_DIR/policy.onnx (`coghp export --onnx`;
-        CoGHP, temperature 0 only); torch stays the reference.
+        CoGHP, temperature 0 only); torch stays the reference. `"onnx-int8"` runs its int8 twin,
+        POLICY_DIR/policy.int8.onnx (`--onnx-int8`), whose actions are close but not equal: evaluate it.
         """
         if backend not in BACKENDS:
             raise CheckpointError(f"backend '{backend}' is not one of: {', '.join(BACKENDS)}")
         path = resolve_policy(path)
-        if backend == "onnx":
-            from coghp_core.onnx_backend import OnnxPolicy  # onnxruntime only when asked for
+        if backend != "torch":
+            from coghp_core.onnx_backend import GRAPHS, OnnxPolicy  # onnxruntime only when asked for
 
-            return OnnxPolicy.load(path, num_threads=num_threads or 1)
+            return OnnxPolicy.load(path, num_threads=num_threads or 1, model=Path(path) / GRAPHS[backend])
         meta, state = read_policy(path)
         try:
             actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if agent_entry(meta.agent).lean_export

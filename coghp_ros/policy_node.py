@@ -112,8 +112,10 @@ PARAMETERS: dict[str, tuple[object, ParameterDescriptor]] = {
     "num_threads": (1, descriptor(
         "CPU threads for inference", ParameterType.PARAMETER_INTEGER, int_range=(1, 256))),
     "backend": ("torch", descriptor(
-        "inference backend: torch (the reference) or onnx (onnxruntime on POLICY_DIR/policy.onnx, made by "
-        "coghp export RUN --out DIR --onnx; temperature 0 only)", ParameterType.PARAMETER_STRING)),
+        "inference backend: torch (the reference), onnx (onnxruntime on POLICY_DIR/policy.onnx, made by "
+        "coghp export RUN --out DIR --onnx) or onnx-int8 (its int8 twin policy.int8.onnx, --onnx-int8: the "
+        "fastest when paced, actions within a few hundredths; evaluate it first); onnx ones at temperature 0 only",
+        ParameterType.PARAMETER_STRING)),
     "frame_id": ("map", descriptor(
         "frame of the subgoal markers and of goal_pose messages; not empty", ParameterType.PARAMETER_STRING,
         read_only=False)),
@@ -338,9 +340,9 @@ class PolicyNode(LifecycleNode):
         backend = self._param("backend")
         if backend not in BACKENDS:
             raise ConfigurationError(f"backend '{backend}' is not one of: {', '.join(BACKENDS)}")
-        if backend == "onnx" and self._param("temperature") > 0:
+        if backend != "torch" and self._param("temperature") > 0:
             raise ConfigurationError(
-                "backend onnx acts at temperature 0 only: -p temperature:=0.0 or -p backend:=torch")
+                f"backend {backend} acts at temperature 0 only: -p temperature:=0.0 or -p backend:=torch")
         policy = Policy.load(path, num_threads=self._param("num_threads"), backend=backend)
         return Controller(policy, event_mode=mode == "event", temperature=self._param("temperature"),
                           command_timeout=self._param("command_timeout"), send_stop=self._param("stop_action"),
@@ -566,8 +568,9 @@ class PolicyNode(LifecycleNode):
         for p in params:
             if p.name == "frame_id" and not p.value:
                 return SetParametersResult(successful=False, reason="frame_id must not be empty")
-            if p.name == "temperature" and p.value > 0 and self._param("backend") == "onnx":
-                return SetParametersResult(successful=False, reason="backend onnx acts at temperature 0 only")
+            if p.name == "temperature" and p.value > 0 and self._param("backend") != "torch":
+                return SetParametersResult(successful=False,
+                                           reason=f"backend {self._param('backend')} acts at temperature 0 only")
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:

@@ -1,6 +1,7 @@
 """The ONNX Runtime backend acts as the torch runtime does, to rounding, and refuses what it cannot trust."""
 from __future__ import annotations
 
+import collections
 import dataclasses
 import sys
 from pathlib import Path
@@ -154,5 +155,91 @@ def test_coghp_export_onnx_then_policy_load_backend_onnx_acts_as_torch(tiny_poli
     for _ in range(4):
         obs, goal = rng.uniform(0, 20, size=(2, ref.obs_dim)).astype(np.float32)
         assert_same(ref.act(obs, goal), fast.act(obs, goal))
-    with pytest.raises(CheckpointError, match="backend 'tensorrt' is not one of: torch, onnx"):
+    with pytest.raises(CheckpointError, match="backend 'tensorrt' is not one of: torch, onnx, onnx-int8"):
         Policy.load(out, backend="tensorrt")
+
+
+# ---- the int8 graph ----------------------------------------------------------------------------------
+
+def _ops(model: Path) -> collections.Counter:
+    import onnx
+
+    return collections.Counter(node.op_type for node in onnx.load(str(model)).graph.node)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_int8_graph_holds_int8_weights_and_acts_near_torch_on_every_shipped_policy(name, tmp_path):
+    policy = Policy.load(POLICIES / name)
+    fp32 = export_onnx(policy, tmp_path / "policy.onnx")
+    int8 = export_onnx(policy, tmp_path / "policy.int8.onnx", int8=True)
+    fp32_ops, int8_ops = _ops(fp32), _ops(int8)
+    # Every linear layer went integer (and the larger of the mixer's products: a few small ones stay float).
+    assert fp32_ops["Gemm"] > 0 and int8_ops["Gemm"] == 0
+    assert int8_ops["MatMulInteger"] >= fp32_ops["Gemm"] and int8_ops["MatMul"] < fp32_ops["MatMul"]
+    assert int8.stat().st_size < 0.3 * fp32.stat().st_size  # int8 weights: about a quarter of the bytes
+    quantized = OnnxPolicy.load(POLICIES / name, model=int8)  # the checksum of the fp32 weights it came from
+    span = np.asarray(policy.meta.action_high) - np.asarray(policy.meta.action_low)
+    moved = [np.abs(policy.act(o, g).action - quantized.act(o, g).action) / span
+             for o, g in probe_inputs(policy.meta, 16, seed=1)]
+    assert max(m.max() for m in moved) < onnx_backend.INT8_ACTION_BOUND
+    assert max(m.max() for m in moved) > 10 * TOL  # really quantised, not the fp32 graph under another name
+
+
+def test_int8_export_is_refused_past_its_bound_and_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(onnx_backend, "INT8_ACTION_BOUND", 1e-4)  # int8 rounding alone passes this
+    with pytest.raises(CheckpointError, match=r"int8 graph moves actions by \d+% of their range.*use the onnx backend"):
+        export_onnx(POLICIES / "pointmaze-medium-navigate", tmp_path / "policy.int8.onnx", int8=True)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_backend_onnx_int8_loads_the_int8_graph_and_says_how_to_make_it(tiny_policy_dir, tmp_path, capsys):
+    from coghp_core.cli import main
+
+    out = tmp_path / "policy"
+    assert main(["export", str(tiny_policy_dir.parent / "run"), "--out", str(out)]) == 0
+    with pytest.raises(CheckpointError, match=r"policy.int8.onnx does not exist: export it with python -m "
+                                              r"coghp_core.onnx_backend .* --int8"):
+        Policy.load(out, backend="onnx-int8")
+    assert main(["export", str(tiny_policy_dir.parent / "run"), "--out", str(out), "--onnx-int8"]) == 0
+    assert not (out / onnx_backend.ONNX_NAME).exists()  # only the graph asked for
+    want = OnnxPolicy.load(out, model=out / onnx_backend.INT8_NAME)
+    got = Policy.load(out, backend="onnx-int8")
+    ref = Policy.load(out)
+    for obs, goal in probe_inputs(ref.meta, 4, seed=5):
+        np.testing.assert_array_equal(got.act(obs, goal).action, want.act(obs, goal).action)
+    # A later export rewrites an int8 graph it finds (one of other weights: refused by checksum until then).
+    export_onnx(POLICIES / "pointmaze-medium-navigate", out / onnx_backend.INT8_NAME, int8=True)
+    with pytest.raises(CheckpointError, match="exported from other weights"):
+        Policy.load(out, backend="onnx-int8")
+    assert main(["export", str(tiny_policy_dir.parent / "run"), "--out", str(out)]) == 0
+    Policy.load(out, backend="onnx-int8")
+    assert onnx_backend.main([str(out), "--int8"]) == 0
+    assert "measure its success with coghp eval" in capsys.readouterr().out
+
+
+def test_coghp_eval_backend_runs_the_graph_it_names(tiny_policy_dir, tmp_path, monkeypatch):
+    """`coghp eval DIR --backend onnx-int8` evaluates through policy.int8.onnx (what a robot would run), and says
+    so in its JSON; a training run has no graph, so a backend other than torch is refused with the fix."""
+    import json
+
+    from coghp_core.cli import main
+    from coghp_core.errors import ConfigError
+    from coghp_core.evaluate import load_evaluable
+
+    out = tmp_path / "policy"
+    assert main(["export", str(tiny_policy_dir.parent / "run"), "--out", str(out), "--onnx", "--onnx-int8"]) == 0
+    loaded, calls = [], []
+    real_load, real_act = OnnxPolicy.load, OnnxPolicy.act_batch
+    monkeypatch.setattr(OnnxPolicy, "load", classmethod(lambda cls, *a, **k: loaded.append(k["model"].name)
+                                                        or real_load.__func__(cls, *a, **k)))
+    monkeypatch.setattr(OnnxPolicy, "act_batch", lambda self, *a, **k: calls.append(1) or real_act(self, *a, **k))
+    for backend, graph in (("onnx-int8", onnx_backend.INT8_NAME), ("onnx", onnx_backend.ONNX_NAME)):
+        result = tmp_path / f"{backend}.json"
+        assert main(["eval", str(out), "--backend", backend, "--episodes", "1", "--tasks", "1", "--threads", "1",
+                     "--json", str(result)]) == 0
+        assert loaded[-1] == graph and json.loads(result.read_text())["backend"] == backend
+    assert len(calls) > 10  # it acted through the graph, step after step
+    with pytest.raises(ConfigError, match="is not one: coghp export .* --out DIR --onnx-int8"):
+        load_evaluable(tiny_policy_dir.parent / "run", backend="onnx-int8")
+    with pytest.raises(ConfigError, match="temperature 0 only"):
+        load_evaluable(out, temperature=0.5, backend="onnx")

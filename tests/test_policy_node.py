@@ -260,6 +260,27 @@ def test_backend_onnx_acts_as_the_torch_runtime_on_the_wire(ros_env, client, tin
             np.testing.assert_allclose(subgoals_from_msg(client.subgoals[-1]), want.subgoals, rtol=0, atol=1e-4)
 
 
+def test_backend_onnx_int8_acts_through_the_int8_graph_on_the_wire(ros_env, client, tiny_policy_dir, tmp_path):
+    pytest.importorskip("onnxruntime", reason="onnxruntime is not installed (pip install -r requirements-onnx.txt)")
+    import shutil
+
+    from coghp_core.onnx_backend import INT8_NAME, OnnxPolicy, export_onnx
+
+    policy = Path(shutil.copytree(tiny_policy_dir, tmp_path / "policy"))
+    export_onnx(policy)
+    int8 = OnnxPolicy.load(policy, model=export_onnx(policy, int8=True))
+    fp32 = OnnxPolicy.load(policy)
+    with policy_node(ros_env, f"policy_path:={policy}", "backend:=onnx-int8"):
+        client.prime(GOAL, observations(1, seed=98)[0], int8)
+        moved = []
+        for obs in observations(5, seed=4):
+            action = client.ping_obs(obs)
+            np.testing.assert_allclose(action, int8.act(obs, GOAL).action, rtol=0, atol=1e-6)
+            moved.append(np.abs(action - fp32.act(obs, GOAL).action).max())
+        assert max(moved) > 1e-4  # the int8 graph's own actions, not policy.onnx's beside it
+    assert (policy / INT8_NAME).is_file()
+
+
 def test_unknown_backend_exits_with_one_clear_line(ros_env, tiny_policy_dir):
     code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "backend:=tensorrt")
     assert code != 0 and len(lines) == 1, lines
