@@ -77,13 +77,32 @@ def test_subgoal_advantage_is_the_discounted_progress_under_the_distance_and_the
     torch.testing.assert_close(adv_l, CoGHPAgent.advantages(agent, b)[1])  # A^l is CoGHP's value's
 
 
-def test_config_refuses_the_joint_update_and_a_latent_not_split_into_components():
-    with pytest.raises(ConfigError, match="alternating"):
-        qd_agent(update_scheme="joint")
+def test_config_refuses_a_latent_not_split_into_components():
     with pytest.raises(ConfigError, match="multiple of distance_dim_per_component"):
         qd_agent(distance_latent_dim=10)
     with pytest.raises(ConfigError, match="distance_eps must be in"):
         get_agent("coghp-qd")[1].from_dict({"distance_eps": 0.0})
+
+
+@pytest.mark.parametrize("scheme", ["alternating", "joint"])
+def test_each_update_steps_the_distance_once_after_coghps_critic(scheme, monkeypatch):
+    """Alternating: inside the value step, before the actor's step. Joint (the authors' scheme, no value step):
+    after the joint step, so the A^h of that step came from the distance before it."""
+    agent = qd_agent(update_scheme=scheme)
+    before = {k: v.clone() for k, v in agent.distance.state_dict().items()}
+    seen = []
+    real = agent.distance_step
+
+    def spy(b):
+        seen.append({k: int(o.state_dict()["state"][0]["step"]) if o.state_dict()["state"] else 0
+                     for k, o in agent.optimizers.items() if k != "distance"})
+        return real(b)
+
+    monkeypatch.setattr(agent, "distance_step", spy)
+    info = agent.update({k: v.numpy() for k, v in batch(h=agent.cfg.num_subgoals).items()})
+    assert seen == ([{"value": 1, "actor": 0}] if scheme == "alternating" else [{"joint": 1}])
+    assert {"distance/loss", "value/loss"} <= set(info)
+    assert any(not torch.equal(v, agent.distance.state_dict()[k]) for k, v in before.items())
 
 
 def test_coghp_qd_trains_coghps_value_bit_for_bit_and_its_own_subgoal_head(tiny_pointmaze, tmp_path):

@@ -28,12 +28,16 @@ Everything else is CoGHP's: the value and phi (e_g, the subgoal latents, A^l = V
 the policy, decoder and losses. The distance is stepped in the value step, with its own Adam, after
 CoGHP's value; it draws no random numbers (its random goals are the batch's own states, shifted by
 one row) and is built after every CoGHP network, so under the alternating update the value, its target
-and its optimiser are bit for bit those of a `coghp` run with the same seed.
+and its optimiser are bit for bit those of a `coghp` run with the same seed. The joint update (the
+authors' scheme, `--preset authors`) has no value step of its own: there the distance steps after the
+joint step, so that, as in that scheme, every loss of an update reads the critics from before it. (Its
+value is not `coghp`'s bit for bit: in that scheme the actor's AWR-weighted loss trains phi too.)
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -56,9 +60,6 @@ class CoGHPQDConfig(CoGHPConfig):
         if self.distance_latent_dim % self.distance_dim_per_component:
             raise ConfigError(f"distance_latent_dim {self.distance_latent_dim} must be a multiple of "
                               f"distance_dim_per_component {self.distance_dim_per_component}")
-        if self.update_scheme != "alternating":
-            raise ConfigError("coghp-qd trains its distance in the alternating update's value step; "
-                              f"update_scheme={self.update_scheme!r} has none (use --preset paper)")
         return self
 
 
@@ -99,6 +100,14 @@ class CoGHPQDAgent(CoGHPAgent):
         """CoGHP's value step, then the distance's: both critics are fixed during the policy step."""
         info = super().value_step(b)
         info.update(self.distance_step(b))
+        return info
+
+    def update(self, batch: dict[str, np.ndarray] | dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """CoGHP's update; under the joint scheme (no value step) the distance's step follows it."""
+        b = batch if isinstance(next(iter(batch.values())), torch.Tensor) else self.to_tensors(batch)
+        info = super().update(b)
+        if self.cfg.update_scheme == "joint":
+            info.update(self.distance_step(b))
         return info
 
     @torch.no_grad()
