@@ -348,7 +348,7 @@ def test_a_flipped_byte_in_a_checkpoint_is_caught(tiny_pointmaze, tmp_path):
 
 def test_a_second_run_lock_is_released_after_the_first_ends(tiny_pointmaze, tmp_path):
     run = train(spec(tiny_pointmaze, tmp_path / "run", 2), show_progress=False)
-    assert (run / ".lock").read_text().strip() == str(os.getpid())
+    assert (run / ".lock").read_text() == ""  # released: the file left behind names no holder
     train(TrainSpec(env_name=ENV, steps=3), resume=str(run), show_progress=False)  # not blocked by itself
     from coghp_core.rundir import RunLock
 
