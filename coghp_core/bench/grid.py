@@ -233,10 +233,10 @@ def run_grid(suite: Suite, out: Path, jobs: int = 1, ray_address: str | None = N
             _run_phase(suite, out, [c for c in todo if c.trains == phase], jobs, ray_address, device, echo, errors,
                        done, stopped)
     if STOP.signum:
-        unfinished = len(todo) - len(done)
+        others = len(todo) - len(done) - len(stopped)  # unfinished cells that were not running
+        rest = f" and runs the other {others} unfinished {_cells(others)}" if others else ""
         echo(f"stopped by signal {STOP.signum}: {len(stopped)} running {_cells(len(stopped))} checkpointed; the same "
-             f"command resumes {'it' if len(stopped) == 1 else 'them'} and runs the other "
-             f"{unfinished - len(stopped)} unfinished {_cells(unfinished - len(stopped))}")
+             f"command resumes {'it' if len(stopped) == 1 else 'them'}{rest}")
         raise Interrupted(STOP.signum)
     return done, errors
 
