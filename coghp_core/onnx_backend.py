@@ -182,14 +182,12 @@ def export_onnx(policy: Policy | str | Path, out: str | Path | None = None, int8
     span = np.asarray(policy.meta.action_high, np.float32) - np.asarray(policy.meta.action_low, np.float32)
     for obs, goal in probe_inputs(policy.meta, 4):
         ref, got = policy.act(obs, goal), check.act(obs, goal)
-        if int8:
-            moved = float((np.abs(ref.action - got.action) / span).max())
-            if moved > INT8_ACTION_BOUND:
-                raise CheckpointError(f"the int8 graph moves actions by {moved:.0%} of their range (bound "
-                                      f"{INT8_ACTION_BOUND:.0%}): this policy does not quantise; use the onnx backend")
-            continue
+        moved = float((np.abs(ref.action - got.action) / span).max())
         worst = {k: v for k, v in deviation(ref, got).items() if v > TOLERANCE}
-        if worst:
+        if int8 and moved > INT8_ACTION_BOUND:
+            raise CheckpointError(f"the int8 graph moves actions by {moved:.0%} of their range (bound "
+                                  f"{INT8_ACTION_BOUND:.0%}): this policy does not quantise; use the onnx backend")
+        if not int8 and worst:
             raise CheckpointError(f"the ONNX graph differs from the torch runtime ({worst}): this policy's "
                                   "config does not export; act through the torch backend")
     atomic_write_bytes(out, lambda f: f.write(data))
