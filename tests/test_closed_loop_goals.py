@@ -65,10 +65,15 @@ class Client:
         self.executor.add_node(self.node)
         self.actions: list[np.ndarray] = []
         self.observations: list[np.ndarray] = []
-        self.node.create_subscription(Float32MultiArray, "/coghp/action",
-                                      lambda m: self.actions.append(np.array(m.data, np.float32)), STREAM_QOS)
-        self.node.create_subscription(Float32MultiArray, "/coghp/observation",
-                                      lambda m: self.observations.append(np.array(m.data, np.float32)), STREAM_QOS)
+        self.streams = [
+            self.node.create_subscription(Float32MultiArray, "/coghp/action",
+                                          lambda m: self.actions.append(np.array(m.data, np.float32)), STREAM_QOS),
+            self.node.create_subscription(Float32MultiArray, "/coghp/observation",
+                                          lambda m: self.observations.append(np.array(m.data, np.float32)),
+                                          STREAM_QOS)]
+
+    def streams_matched(self) -> bool:
+        return all(s.get_publisher_count() > 0 for s in self.streams)
 
     def spin_until(self, cond: Callable[[], bool], what: str, procs: tuple[subprocess.Popen, ...] = (),
                    timeout: float = WAIT) -> None:
@@ -179,6 +184,9 @@ def test_reach_goal_action_reaches_cancels_and_times_out(ros_env, client, tmp_pa
                                        episodes=1, seed=SEED, publish_goal="false"))
         procs = (policy, sim)
         assert action.wait_for_server(timeout_sec=WAIT)
+        # The streams are discovered apart from the action server: a goal sent before they match runs its whole
+        # first leg (~1 s in lockstep) unseen by the client ("0 of 14 feedback distances match" once in CI).
+        client.spin_until(client.streams_matched, "the action and observation streams", procs)
 
         # 1. Reached: feedback with each action, the distance falling to within OGBench's 1 m, one stop.
         handle, result = send(REACHED_AT)
