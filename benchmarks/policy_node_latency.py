@@ -45,7 +45,7 @@ from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from coghp_core.machine import cpu_summary
-from coghp_core.runtime import BACKENDS
+from coghp_core.backends import BACKENDS
 from coghp_ros import interfaces as io
 
 WEIGHTS = {"torch": "fp32", "onnx": "fp32", "onnx-int8": "int8 weights"}

@@ -22,11 +22,12 @@ import torch
 from tqdm import tqdm
 
 from coghp_core.agents import agent_entry, hierarchical_names
+from coghp_core.backends import BACKENDS, acts_at
 from coghp_core.checkpoint import build_agent, load_checkpoint, write_json
 from coghp_core.envs import episode_seed, make_env, reset_env
 from coghp_core.errors import CheckpointError, ConfigError
 from coghp_core.policy_format import is_policy_dir
-from coghp_core.runtime import BACKENDS, Policy
+from coghp_core.runtime import Policy
 from coghp_core.shipped import shipped_or_path
 from coghp_core.threads import THREADS_HELP, check_threads, governed, governor_for
 
@@ -105,7 +106,7 @@ def load_evaluable(path: str | Path, temperature: float = 0.0, seed: int = 0, su
         if not is_policy_dir(path):
             raise ConfigError(f"--backend {backend} acts through an exported policy's graph, and {path} is not one: "
                               f"coghp export {path} --out DIR --{backend}, then coghp eval DIR --backend {backend}")
-        if temperature > 0:
+        if not acts_at(backend, temperature):
             raise ConfigError(f"--backend {backend} acts at temperature 0 only: drop --temperature, or use the "
                               "torch backend")
     if is_policy_dir(path):

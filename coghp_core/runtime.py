@@ -22,14 +22,13 @@ from torch import nn
 
 from coghp_core.agents import agent_entry
 from coghp_core.agents.coghp import ChainOfGoalsPolicy, CoGHPConfig, from_generation_order
+from coghp_core.backends import BACKENDS
 from coghp_core.errors import CheckpointError, CoGHPError
 from coghp_core.nets.heads import MixtureHead, mixture_select
 from coghp_core.nets.mlp import MLP, Encoder
 from coghp_core.policy_format import META_NAME, PolicyMeta, read_policy
 from coghp_core.shipped import resolve_policy
 from coghp_core.threads import governor_for
-
-BACKENDS = ("torch", "onnx", "onnx-int8")  # what Policy.load(backend=...), policy_node and coghp eval accept
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ from std_msgs.msg import Float32MultiArray, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from coghp_core.backends import BACKENDS, acts_at
 from coghp_core.errors import CoGHPError
 from coghp_ros import interfaces as io
 from coghp_ros.controller import ConfigurationError, Controller
@@ -335,12 +336,12 @@ class PolicyNode(LifecycleNode):
         if not path:
             raise ConfigurationError(
                 "policy_path is required: --ros-args -p policy_path:=/path/to/exported/policy")
-        from coghp_core.runtime import BACKENDS, Policy  # imports torch: only once there is a policy to load
+        from coghp_core.runtime import Policy  # imports torch: only once there is a policy to load
 
         backend = self._param("backend")
         if backend not in BACKENDS:
             raise ConfigurationError(f"backend '{backend}' is not one of: {', '.join(BACKENDS)}")
-        if backend != "torch" and self._param("temperature") > 0:
+        if not acts_at(backend, self._param("temperature")):
             raise ConfigurationError(
                 f"backend {backend} acts at temperature 0 only: -p temperature:=0.0 or -p backend:=torch")
         policy = Policy.load(path, num_threads=self._param("num_threads"), backend=backend)
@@ -568,7 +569,7 @@ class PolicyNode(LifecycleNode):
         for p in params:
             if p.name == "frame_id" and not p.value:
                 return SetParametersResult(successful=False, reason="frame_id must not be empty")
-            if p.name == "temperature" and p.value > 0 and self._param("backend") != "torch":
+            if p.name == "temperature" and not acts_at(self._param("backend"), p.value):
                 return SetParametersResult(successful=False,
                                            reason=f"backend {self._param('backend')} acts at temperature 0 only")
         return SetParametersResult(successful=True)

@@ -278,13 +278,29 @@ def test_backend_onnx_int8_acts_through_the_int8_graph_on_the_wire(ros_env, clie
             np.testing.assert_allclose(action, int8.act(obs, GOAL).action, rtol=0, atol=1e-6)
             moved.append(np.abs(action - fp32.act(obs, GOAL).action).max())
         assert max(moved) > 1e-4  # the int8 graph's own actions, not policy.onnx's beside it
+        refused = set_temperature(client, 0.5)  # the graph holds no sampler
+        assert not refused.successful and "backend onnx-int8 acts at temperature 0 only" in refused.reason
+        assert set_temperature(client, 0.0).successful
     assert (policy / INT8_NAME).is_file()
 
 
-def test_unknown_backend_exits_with_one_clear_line(ros_env, tiny_policy_dir):
+def set_temperature(client: Client, value: float):
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+
+    value_msg = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    request = SetParameters.Request(parameters=[ParameterMsg(name="temperature", value=value_msg)])
+    assert client.params_cli.wait_for_service(timeout_sec=WAIT)
+    return client.call(client.params_cli, request).results[0]
+
+
+def test_unknown_backend_or_a_temperature_it_cannot_sample_exits_with_one_clear_line(ros_env, tiny_policy_dir):
     code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "backend:=tensorrt")
     assert code != 0 and len(lines) == 1, lines
     assert "backend 'tensorrt' is not one of: torch, onnx" in lines[0]
+    code, lines = _start_failure(ros_env, f"policy_path:={tiny_policy_dir}", "backend:=onnx", "temperature:=0.5")
+    assert code != 0 and len(lines) == 1, lines
+    assert "backend onnx acts at temperature 0 only: -p temperature:=0.0 or -p backend:=torch" in lines[0]
 
 
 def test_goal_pose_sets_the_goal_through_the_template(ros_env, client, tiny_policy_dir, reference):
