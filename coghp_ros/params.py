@@ -3,10 +3,13 @@ package's nodes (`--help`, unknown parameter names, stop signals)."""
 from __future__ import annotations
 
 import signal
+import sys
 from typing import Iterable, Sequence
 
+import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 def descriptor(description: str, type_: int, *, read_only: bool = True, constraints: str = "",
@@ -32,7 +35,26 @@ def unknown_overrides(node: Node, known: Iterable[str]) -> list[str]:
     return sorted(n for n in given if n not in names and not n.startswith("qos_overrides."))
 
 
-def wants_help(argv: Sequence[str]) -> bool:
+def start_rclpy(executable: str, doc: str, topics: Sequence[tuple[str, str, str]],
+                parameters: dict[str, tuple[object, ParameterDescriptor]], args: list[str] | None) -> int | None:
+    """A node executable's start: `--help` (printed from the module docstring's first paragraph, "name: summary")
+    or `rclpy.init`. The exit code when the node is not to run (0 after the help, 2 after one line on a malformed
+    command line), None once rclpy is initialised."""
+    if _wants_help(sys.argv if args is None else args):
+        print(_usage(executable, doc.split("\n\n")[0].split(": ", 1)[1], topics, parameters))
+        return 0
+    try:
+        # The nodes handle signals themselves (StopSignals): the stop action still goes out on Ctrl-C / SIGTERM, a
+        # signal while a policy loads ends the process without a traceback, and rclpy's own handler would shut
+        # the context down under a running spin_once (an RCLError, exit 1, instead of a clean end).
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
+        print(_init_error(executable, exc), file=sys.stderr)
+        return 2
+    return None
+
+
+def _wants_help(argv: Sequence[str]) -> bool:
     """`-h` / `--help` among the program's own arguments (outside `--ros-args ... [--]`)."""
     in_ros = False
     for a in argv[1:]:
@@ -43,13 +65,13 @@ def wants_help(argv: Sequence[str]) -> bool:
     return False
 
 
-def init_error(node_name: str, exc: Exception) -> str:
+def _init_error(node_name: str, exc: Exception) -> str:
     """One line for a malformed command line (rcl's message runs on with its parser's internals)."""
     text = str(exc).splitlines()[0].split(". Error:")[0]
     return f"{node_name}: error: {text}; arguments are --ros-args -p NAME:=VALUE (see {node_name} --help)"
 
 
-def usage(executable: str, summary: str, topics: Sequence[tuple[str, str, str]],
+def _usage(executable: str, summary: str, topics: Sequence[tuple[str, str, str]],
           parameters: dict[str, tuple[object, ParameterDescriptor]]) -> str:
     """`--help` text: how to start the node, its topics (direction, name, type) and parameters."""
     lines = [f"usage: ros2 run coghp_ros {executable} [--ros-args -p NAME:=VALUE ... "

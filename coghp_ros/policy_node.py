@@ -38,7 +38,6 @@ from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSPolicyKind, QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.task import Future
 from rclpy.timer import Timer
@@ -56,7 +55,7 @@ from coghp_ros.messages import (InvalidMessage, action_to_command, action_to_joi
                                 subgoals_to_msg)
 from coghp_ros.node_rerun import MODES as RERUN_MODES
 from coghp_ros.node_rerun import NodeRecorder, make_recorder
-from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
+from coghp_ros.params import StopSignals, descriptor, start_rclpy, unknown_overrides
 from coghp_ros.reach import Feedback, Outcome, Result
 from coghp_ros.world import action_channels
 
@@ -623,16 +622,9 @@ class PolicyNode(LifecycleNode):
 
 def main(args: list[str] | None = None) -> int:
     """The `policy_node` executable. Once the node has run, it ends the process itself (`os._exit`)."""
-    if wants_help(sys.argv if args is None else args):
-        print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
-        return 0
-    try:
-        # Own signal handling: the stop action still goes out on Ctrl-C / SIGTERM, and a signal while
-        # the policy loads ends the process cleanly instead of with a traceback.
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
-        print(init_error(NODE_NAME, exc), file=sys.stderr)
-        return 2
+    code = start_rclpy(NODE_NAME, __doc__, TOPICS, PARAMETERS, args)
+    if code is not None:
+        return code
     code = _run()
     # The node is stopped and destroyed and rclpy shut down: end the process here rather than through the
     # interpreter's finalisation, which tears torch, Rerun and rclpy down for a second or more (issue 35:

@@ -38,7 +38,6 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 from nav_msgs.msg import Odometry
@@ -50,7 +49,7 @@ from coghp_core.errors import CoGHPError
 from coghp_ros import interfaces as io
 from coghp_ros.interfaces import GOAL_QOS, STREAM_QOS
 from coghp_ros.messages import STATE_DIM_LABEL, InvalidMessage, subgoals_from_msg, vector_to_msg
-from coghp_ros.params import StopSignals, descriptor, init_error, unknown_overrides, usage, wants_help
+from coghp_ros.params import StopSignals, descriptor, start_rclpy, unknown_overrides
 from sim_bridge.chains import ChainMatcher, Match
 from sim_bridge.episodes import EpisodeResult, EpisodeSchedule, summary_line
 from sim_bridge.odometry import arm_transforms, body_twist, odometry_msg, transforms
@@ -432,16 +431,9 @@ class SimNode(Node):
 def main(args: list[str] | None = None) -> int:
     # Headless: MuJoCo's GLFW probe and gymnasium's float32 casts warn on every start; neither matters here.
     warnings.filterwarnings("ignore", module=r"glfw|gymnasium(\..*)?")
-    if wants_help(sys.argv if args is None else args):
-        print(usage(NODE_NAME, __doc__.split("\n\n")[0].split(": ", 1)[1], TOPICS, PARAMETERS))
-        return 0
-    try:
-        # Own signal handling (as policy_node): rclpy's handler shuts the context down under a running
-        # spin_once, which then fails creating its wait timer (an RCLError, exit 1) instead of ending.
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - rcl raises a private RCLError for a malformed --ros-args
-        print(init_error(NODE_NAME, exc), file=sys.stderr)
-        return 2
+    code = start_rclpy(NODE_NAME, __doc__, TOPICS, PARAMETERS, args)
+    if code is not None:
+        return code
     signals = StopSignals()
     node: SimNode | None = None
     code = 0
