@@ -77,9 +77,30 @@ def test_subgoal_advantage_is_the_discounted_progress_under_the_distance_and_the
     torch.testing.assert_close(adv_l, CoGHPAgent.advantages(agent, b)[1])  # A^l is CoGHP's value's
 
 
+def test_distance_levels_both_takes_the_actions_advantage_from_the_distance_too():
+    """A^l = V_d(s', s_1) - V_d(s, s_1), s_1 the nearest subgoal target; A^h as with the subgoal level alone."""
+    subgoal_only, both = qd_agent(num_subgoals=2), qd_agent(num_subgoals=2, distance_levels="both")
+    with torch.no_grad():
+        for agent in (subgoal_only, both):
+            agent.distance.phi.net[-1].weight.mul_(30.0)
+    b = batch(h=2)
+    adv_h, adv_l = both.advantages(b)
+    obs, nxt, near = b["observations"], b["next_observations"], b["subgoal_targets"][:, -1]
+    with torch.no_grad():
+        def v(s, g):
+            return -(1 - G ** float(both.distance(s[None], g[None]))) / (1 - G)
+        want = [v(nxt[r], near[r]) - v(obs[r], near[r]) for r in range(6)]
+    np.testing.assert_allclose(adv_l.numpy(), want, rtol=1e-4, atol=1e-4)
+    assert np.abs(want).min() > 1e-3  # a real step of progress or regress on every row, not zeros
+    assert not torch.allclose(adv_l, CoGHPAgent.advantages(both, b)[1])  # not the learned value's any more
+    torch.testing.assert_close(adv_h, subgoal_only.advantages(b)[0])
+
+
 def test_config_refuses_a_latent_not_split_into_components():
     with pytest.raises(ConfigError, match="multiple of distance_dim_per_component"):
         qd_agent(distance_latent_dim=10)
+    with pytest.raises(ConfigError, match="distance_levels must be subgoal or both, got 'action'"):
+        qd_agent(distance_levels="action")
     with pytest.raises(ConfigError, match="distance_eps must be in"):
         get_agent("coghp-qd")[1].from_dict({"distance_eps": 0.0})
 

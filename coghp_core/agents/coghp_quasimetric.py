@@ -25,7 +25,10 @@ step count (early in training, the one-step constraint still violated), V_d satu
 far from the goal and A^h there is near 0.
 
 Everything else is CoGHP's: the value and phi (e_g, the subgoal latents, A^l = V(s', s_1) - V(s, s_1)),
-the policy, decoder and losses. The distance is stepped in the value step, with its own Adam, after
+the policy, decoder and losses. With `distance_levels = "both"` the action's advantage comes from the
+distance too, A^l = V_d(s', s_1) - V_d(s, s_1), as coghp-oracle's `oracle_levels = "both"` (with the
+oracle at both levels task 3 of pointmaze-medium was 70-100 % on a 10-episode curve, against 54 % at
+25 k with the oracle at the subgoal level only); the value then serves phi alone. The distance is stepped in the value step, with its own Adam, after
 CoGHP's value; it draws no random numbers (its random goals are the batch's own states, shifted by
 one row) and is built after every CoGHP network, so under the alternating update the value, its target
 and its optimiser are bit for bit those of a `coghp` run with the same seed. The joint update (the
@@ -54,9 +57,12 @@ class CoGHPQDConfig(CoGHPConfig):
     distance_latent_dim: int = 512
     distance_dim_per_component: int = 8
     distance_eps: float = 0.05  # QRL's margin of the one-step constraint E[relu(d(s, s') - 1)^2] <= eps
+    distance_levels: str = "subgoal"  # "subgoal": A^h from the distance; "both": A^l = V_d(s', s_1) - V_d(s, s_1) too
 
     def validate(self) -> "CoGHPQDConfig":
         super().validate()
+        if self.distance_levels not in ("subgoal", "both"):
+            raise ConfigError(f"distance_levels must be subgoal or both, got {self.distance_levels!r}")
         if self.distance_latent_dim % self.distance_dim_per_component:
             raise ConfigError(f"distance_latent_dim {self.distance_latent_dim} must be a multiple of "
                               f"distance_dim_per_component {self.distance_dim_per_component}")
@@ -113,13 +119,20 @@ class CoGHPQDAgent(CoGHPAgent):
     @torch.no_grad()
     def advantages(self, b: dict[str, torch.Tensor], phi_goal: torch.Tensor | None = None,
                    phi_near: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """A^h from the distance (B, H) far->near; A^l from the learned value, as in CoGHP."""
+        """A^h from the distance (B, H) far->near; A^l from the learned value, as in CoGHP, or with
+        distance_levels "both" from the distance too."""
         obs, goals, targets = b["observations"], b["actor_goals"], b["subgoal_targets"]
         bsz, h = targets.shape[:2]
-        v = self.subgoal_critic(torch.cat([obs, targets.reshape(bsz * h, -1)]),  # s, then s_i row by row
-                                torch.cat([goals, goals.repeat_interleave(h, 0)]))
-        adv_l = super().advantages(b, phi_goal, phi_near)[1]
-        return v[bsz:].view(bsz, h) - v[:bsz, None], adv_l
+        states, to = [obs, targets.reshape(bsz * h, -1)], [goals, goals.repeat_interleave(h, 0)]  # s, then s_i
+        both = self.cfg.distance_levels == "both"
+        if both:
+            near = targets[:, -1] if h else goals  # s_1, the action's goal
+            states, to = states + [b["next_observations"], obs], to + [near, near]
+        v = self.subgoal_critic(torch.cat(states), torch.cat(to))  # one pass of psi for every pair
+        adv_h = v[bsz:bsz * (h + 1)].view(bsz, h) - v[:bsz, None]
+        if both:
+            return adv_h, v[bsz * (h + 1):bsz * (h + 2)] - v[bsz * (h + 2):]
+        return adv_h, super().advantages(b, phi_goal, phi_near)[1]
 
     def modules(self) -> dict[str, nn.Module]:
         return {**super().modules(), "distance": self.distance, "distance_lam": self.distance_lam}
