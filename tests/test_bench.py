@@ -156,6 +156,7 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
     """Ctrl-C as a terminal sends it, SIGINT to the bench's whole process group: the running cell's
     `coghp train` is told, checkpoints at its next update and exits; the queued cells never start;
     nothing is left running."""
+    from coghp_core.bench.grid import WALL_SUFFIX
     from coghp_core.checkpoint import load_checkpoint
     from coghp_core.rundir import RunLock
 
@@ -194,8 +195,16 @@ def test_a_signal_stops_the_bench_at_the_running_cells_checkpoint_and_leaves_no_
     assert 0 < step < 1_000_000
     assert f"stopped at step {step}; checkpoint saved" in (run / "log.txt").read_text()  # at its next update
     assert not any(c.run_dir(out).exists() for c in bench.cells(suite)[1:])  # the queued cells never started
-    # The same command resumes the stopped cell.
+    # The same command resumes the stopped cell, and its wall time counts both segments.
     assert "--resume" in bench.cell_commands(first, out)[0]
+    before = float(first.result_path(out).with_suffix(WALL_SUFFIX).read_text())
+    assert before > 0
+    (tmp_path / "s.toml").write_text((tmp_path / "s.toml").read_text().replace("steps = 1000000", f"steps = {step + 2}")
+                                     .replace("seeds = [0, 1, 2]", "seeds = [0]"))
+    t0 = time.perf_counter()
+    assert cli(["bench", "--suite", str(tmp_path / "s.toml"), "--out", str(out)]) == 0
+    wall = json.loads(first.result_path(out).read_text())["wall_time_s"]
+    assert before < wall <= before + time.perf_counter() - t0 + 0.1
 
 
 def _running(pid: int) -> bool:

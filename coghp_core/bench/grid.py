@@ -32,6 +32,7 @@ from coghp_core.rundir import RunLock
 
 CELL_LOCK_SUFFIX = ".cell.lock"
 TRAIN_KEY_NAME = "train_key.txt"
+WALL_SUFFIX = ".wall_s"  # beside a cell's result file: seconds its processes ran in the segments before this one
 
 
 def coghp_cmd(*args: str) -> list[str]:
@@ -177,18 +178,23 @@ def _run_cell_locked(cell: Cell, out: Path, run: Path, device: str) -> dict[str,
     if cell.trains:
         atomic_write_text(run / TRAIN_KEY_NAME, train_key(cell) + "\n")  # a key written with the budget: now without
     log_path = run / ("log.txt" if cell.trains else f"log-{slug(cell.method.label)}.txt")
-    t0 = time.perf_counter()
+    # A cell stopped at a session's end and resumed later reports the time of all its segments, not the last one's.
+    wall_path = cell.result_path(out).with_suffix(WALL_SUFFIX)
+    t0 = time.perf_counter() - _seconds_before(wall_path)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with log_path.open("a") as log:
-        for cmd in cmds:
-            log.write(f"$ {shlex.join(cmd)}\n")
-            log.flush()
-            returncode = STOP.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
-            if STOP.signum:
-                raise CellStopped(f"stopped by a signal (`{shlex.join(cmd[3:5])}` exited {returncode})")
-            if returncode != 0:
-                raise RuntimeError(f"{cell.env} {cell.method.label} seed {cell.seed}: `{shlex.join(cmd[1:4])} ...` "
-                                   f"exited {returncode}; see {log_path}")
+    try:
+        with log_path.open("a") as log:
+            for cmd in cmds:
+                log.write(f"$ {shlex.join(cmd)}\n")
+                log.flush()
+                returncode = STOP.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+                if STOP.signum:
+                    raise CellStopped(f"stopped by a signal (`{shlex.join(cmd[3:5])}` exited {returncode})")
+                if returncode != 0:
+                    raise RuntimeError(f"{cell.env} {cell.method.label} seed {cell.seed}: "
+                                       f"`{shlex.join(cmd[1:4])} ...` exited {returncode}; see {log_path}")
+    finally:  # a kill -9 of the bench loses this segment's time (only)
+        atomic_write_text(wall_path, f"{time.perf_counter() - t0:.1f}\n")
     eval_json = run / "eval.json" if cell.trains else cell.result_path(out).with_suffix(".eval.json")
     ev = json.loads(eval_json.read_text())
     result = {"cell_key": cell.key(), "spec": cell.spec(), "overall": ev["overall"],
@@ -198,6 +204,14 @@ def _run_cell_locked(cell: Cell, out: Path, run: Path, device: str) -> dict[str,
         result["train_time_s"] = _last_train_time(run / "metrics.csv")
     write_json(cell.result_path(out), result)
     return result
+
+
+def _seconds_before(wall_path: Path) -> float:
+    """The earlier segments' seconds; 0 for a fresh cell, or when the file is unreadable (it only feeds a table)."""
+    try:
+        return max(float(wall_path.read_text()), 0.0)
+    except (OSError, ValueError):
+        return 0.0
 
 
 def _clear_run(run: Path) -> None:
