@@ -31,11 +31,12 @@ oracle at both levels task 3 of pointmaze-medium was 70-100 % on a 10-episode cu
 25 k with the oracle at the subgoal level only); the value then serves phi alone.
 
 The distance is stepped in the value step, with its own Adam, after CoGHP's value; it draws no random
-numbers (its random goals are the batch's own states, shifted by one row) and is built after every
-CoGHP network, so under the alternating update the value, its target and its optimiser are bit for bit those of a `coghp` run with the same seed. The joint update (the
-authors' scheme, `--preset authors`) has no value step of its own: there the distance steps after the
-joint step, so that, as in that scheme, every loss of an update reads the critics from before it. (Its
-value is not `coghp`'s bit for bit: in that scheme the actor's AWR-weighted loss trains phi too.)
+numbers (its random goals are the batch's own states, shifted by one row) and is built after every CoGHP
+network, so under the alternating update the value, its target and its optimiser are bit for bit those of
+a `coghp` run with the same seed. The joint update (the authors' scheme, `--preset authors`) has no value
+step of its own: there the distance steps after the joint step, so that, as in that scheme, every loss of
+an update reads the critics from before it. (Its value is not `coghp`'s bit for bit: in that scheme the
+actor's AWR-weighted loss trains phi too.)
 """
 from __future__ import annotations
 
