@@ -72,7 +72,7 @@ def _init_error(node_name: str, exc: Exception) -> str:
 
 
 def _usage(executable: str, summary: str, topics: Sequence[tuple[str, str, str]],
-          parameters: dict[str, tuple[object, ParameterDescriptor]]) -> str:
+           parameters: dict[str, tuple[object, ParameterDescriptor]]) -> str:
     """`--help` text: how to start the node, its topics (direction, name, type) and parameters."""
     lines = [f"usage: ros2 run coghp_ros {executable} [--ros-args -p NAME:=VALUE ... "
              "--params-file FILE -r __ns:=/NAMESPACE -r FROM:=TO]", "", summary, "", "topics (relative names "

@@ -278,18 +278,20 @@ def test_backend_onnx_int8_acts_through_the_int8_graph_on_the_wire(ros_env, clie
             np.testing.assert_allclose(action, int8.act(obs, GOAL).action, rtol=0, atol=1e-6)
             moved.append(np.abs(action - fp32.act(obs, GOAL).action).max())
         assert max(moved) > 1e-4  # the int8 graph's own actions, not policy.onnx's beside it
-        refused = set_temperature(client, 0.5)  # the graph holds no sampler
+        refused = set_parameter(client, "temperature", 0.5)  # the graph holds no sampler
         assert not refused.successful and "backend onnx-int8 acts at temperature 0 only" in refused.reason
-        assert set_temperature(client, 0.0).successful
+        assert set_parameter(client, "temperature", 0.0).successful
     assert (policy / INT8_NAME).is_file()
 
 
-def set_temperature(client: Client, value: float):
+def set_parameter(client: Client, name: str, value: float | str):
+    """The node's SetParametersResult for one double or string parameter set at run time."""
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterType, ParameterValue
 
-    value_msg = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
-    request = SetParameters.Request(parameters=[ParameterMsg(name="temperature", value=value_msg)])
+    value_msg = (ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value) if isinstance(value, str)
+                 else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+    request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=value_msg)])
     assert client.params_cli.wait_for_service(timeout_sec=WAIT)
     return client.call(client.params_cli, request).results[0]
 
@@ -887,19 +889,10 @@ def test_diagnostics_go_on_with_use_sim_time_and_no_clock(ros_env, client, tiny_
 
 
 def test_empty_frame_id_is_refused_at_run_time(ros_env, client, tiny_policy_dir, reference):
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-
-    def set_frame(value: str):
-        value_msg = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value)
-        request = SetParameters.Request(parameters=[ParameterMsg(name="frame_id", value=value_msg)])
-        return client.call(client.params_cli, request).results[0]
-
     with policy_node(ros_env, f"policy_path:={tiny_policy_dir}"):
-        assert client.params_cli.wait_for_service(timeout_sec=WAIT)
-        refused = set_frame("")
+        refused = set_parameter(client, "frame_id", "")
         assert not refused.successful and "frame_id must not be empty" in refused.reason
-        assert set_frame("odom").successful
+        assert set_parameter(client, "frame_id", "odom").successful
         client.prime(GOAL, observations(1, seed=13)[0], reference)
         client.ping_obs(observations(1, seed=14)[0])
         client.spin_until(lambda: bool(client.markers), "markers")
