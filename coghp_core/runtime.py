@@ -345,7 +345,8 @@ class Policy:
             return OnnxPolicy.load(path, num_threads=num_threads or 1, model=Path(path) / GRAPHS[backend])
         meta, state = read_policy(path)
         try:
-            actor = (_CoGHPActor(meta, CoGHPConfig.from_dict(meta.config)) if agent_entry(meta.agent).lean_export
+            entry = agent_entry(meta.agent)
+            actor = (_CoGHPActor(meta, entry.config.from_dict(meta.config)) if entry.lean_export
                      else _AgentActor(meta, meta.agent, meta.config))
         except CoGHPError as exc:
             raise CheckpointError(f"{Path(path) / META_NAME}: {exc}") from None

@@ -152,3 +152,32 @@ def test_coghp_qd_trains_coghps_value_bit_for_bit_and_its_own_subgoal_head(tiny_
     assert any(not torch.equal(v, qd["distance"][k]) for k, v in fresh.items())  # the distance was trained
     fields, rows = read_log(runs["coghp-qd"] / "metrics.csv")
     assert len(rows) == 5 and {"distance/loss", "distance/lam"} <= set(fields)
+
+
+def test_a_coghp_qd_policy_exports_lean_and_acts_as_its_agent(tiny_pointmaze, tmp_path):
+    """Only CoGHP's acting networks go into the policy (the distance rides in the warm-start file), and the
+    runtime built from qd's config acts as the trained agent does."""
+    from coghp_core.checkpoint import build_agent
+    from coghp_core.export import export, warm_start_agent
+    from coghp_core.policy_format import read_policy
+    from coghp_core.runtime import Policy
+
+    small = {k: list(v) if isinstance(v, tuple) else v for k, v in SMALL.items()}
+    run = train(TrainSpec(env_name="pointmaze-medium-navigate-v0", agent="coghp-qd", steps=20, seed=1,
+                          dataset_dir=str(tiny_pointmaze), out=str(tmp_path / "run"), overrides=small, log_every=10,
+                          ckpt_every=20, threads=1, precision="fp32", tensorboard=False), show_progress=False)
+    policy_dir = export(run, tmp_path / "policy")
+    _, acting = read_policy(policy_dir)
+    assert {k.split(".")[0] for k in acting} == {"goal_rep", "policy", "decoder"}
+    trained = build_agent(load_checkpoint(run), with_optimizers=False)
+    policy = Policy.load(policy_dir)
+    rng = np.random.default_rng(0)
+    obs, goals = (rng.uniform(-2, 2, (6, trained.obs_dim)).astype(np.float32) for _ in range(2))
+    want = trained.act(torch.from_numpy(obs), torch.from_numpy(goals))
+    for i in range(len(obs)):
+        out = policy.act(obs[i], goals[i])
+        np.testing.assert_allclose(out.action, want["actions"][i].numpy(), atol=1e-6)
+        np.testing.assert_allclose(out.subgoals, want["subgoals"][i].numpy(), atol=1e-5)
+    warm, _ = warm_start_agent(policy_dir, {}, seed=9)
+    for name, tensor in trained.distance.state_dict().items():  # bf16 snapshot: close, and not a fresh init
+        assert torch.allclose(warm.distance.state_dict()[name], tensor, rtol=1e-2, atol=1e-2), name

@@ -44,7 +44,7 @@ def test_each_entry_builds_its_agent_and_its_sampler(name):
 def test_traits_that_replace_the_name_tests():
     assert [n for n, e in AGENTS.items() if e.hierarchical] == ["coghp", "coghp-separate", "coghp-oracle", "coghp-qd",
                                                                "hiql"]
-    assert [n for n, e in AGENTS.items() if e.lean_export] == ["coghp"]
+    assert [n for n, e in AGENTS.items() if e.lean_export] == ["coghp", "coghp-oracle", "coghp-qd"]
     assert presets.BASELINES == ("gcbc", "gcivl", "gciql", "qrl", "crl", "hiql")
     assert presets.resolve("coghp-separate", "pointmaze-medium-navigate-v0", "paper")["num_subgoals"] == 1
     with pytest.raises(ConfigError, match="unknown agent 'dqn'"):

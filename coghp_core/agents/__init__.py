@@ -36,16 +36,18 @@ class AgentEntry:
     sampler: Callable[[Any, dict[str, np.ndarray]], Any]  # (config, dataset) -> training batch sampler
     hierarchical: bool  # generates subgoals: `act(..., subgoal_noise=...)` perturbs them
     presets: str  # "coghp": the paper's tables and the authors' commands; "ogbench": OGBench's baseline commands
-    lean_export: bool = False  # export and runtime keep only the acting networks (phi, policy, decoder)
+    # Export and runtime keep only the acting networks (phi, policy, decoder): agents that act as CoGHP does,
+    # whatever trains their critic (the rest goes to the warm-start snapshot).
+    lean_export: bool = False
 
 
 AGENTS: dict[str, AgentEntry] = {
     "coghp": AgentEntry(CoGHPAgent, CoGHPConfig, goal_sampler, True, "coghp", lean_export=True),
     "coghp-separate": AgentEntry(CoGHPSeparateAgent, CoGHPSeparateConfig, goal_sampler, True, "coghp"),  # ablation
     # Diagnostic: subgoal weights from the maze's BFS oracle (the branch-stall issue); acts as "coghp" does.
-    "coghp-oracle": AgentEntry(CoGHPOracleAgent, CoGHPOracleConfig, goal_sampler, True, "coghp"),
+    "coghp-oracle": AgentEntry(CoGHPOracleAgent, CoGHPOracleConfig, goal_sampler, True, "coghp", lean_export=True),
     # Beyond the paper: subgoal weights from a learned quasimetric distance (QRL's IQE), CoGHP's value kept.
-    "coghp-qd": AgentEntry(CoGHPQDAgent, CoGHPQDConfig, goal_sampler, True, "coghp"),
+    "coghp-qd": AgentEntry(CoGHPQDAgent, CoGHPQDConfig, goal_sampler, True, "coghp", lean_export=True),
     # Baselines (OGBench's algorithms): coghp_core/agents/<name>.py
     "gcbc": AgentEntry(GCBCAgent, GCBCConfig, goal_sampler, False, "ogbench"),
     "gcivl": AgentEntry(GCIVLAgent, GCIVLConfig, goal_sampler, False, "ogbench"),
