@@ -1,4 +1,4 @@
-"""Why a CoGHP chain stalls at a branch: the evidence, for one run checkpoint on a point maze.
+"""Why a CoGHP chain stalls at a branch: the evidence, for one run checkpoint on a maze (point or ant).
 
 Reads CoGHP runs and HIQL runs (whose subgoal is its one latent z = pi_h's output).
 
@@ -23,6 +23,8 @@ learned quasimetric distance d), H1 once more under that critic, with d along th
 gate: the dead end ranks below the corridor and the corridor gets >= 90 % of the AWR weight.
 With --episodes N, success from the task's start to each goal of the fixed set (N episodes each);
 with --trace, where one episode of the task goes (x, y every 50 steps).
+On the ant the points of the path, the branch point and the goals are the task's goal state (the ant
+standing as OGBench's goals have it) moved to each x, y; the pairs are the dataset's own states.
 
     .venv/bin/python benchmarks/branch_diagnostic.py runs/medium --dataset-dir data --episodes 8
 """
@@ -115,13 +117,21 @@ def mode_stats(adv: np.ndarray, toward: np.ndarray, alpha: float, clip: float) -
     return modes
 
 
+def states_at(template: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """`template` (a goal state) moved to each x, y: the point maze's state is its x, y; the ant keeps its pose."""
+    xy = np.atleast_2d(np.asarray(xy, float))
+    out = np.tile(np.asarray(template, np.float32), (len(xy), 1))
+    out[:, :2] = xy
+    return out
+
+
 def value_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
-                  goal_xy: np.ndarray) -> dict:
-    """H1: per mode, the pairs' advantage A^h for the goal and their clipped AWR weights; V along the path."""
-    g = np.tile(goal_xy.astype(np.float32), (len(s), 1))
+                  goal: np.ndarray) -> dict:
+    """H1: per mode, the pairs' advantage A^h for the goal state and their clipped AWR weights; V along the path."""
+    g = np.tile(goal.astype(np.float32), (len(s), 1))
     alpha, clip, _ = awr_settings(agent.cfg)
     adv = value(agent, t, g) - value(agent, s, g) if len(s) else np.zeros(0)
-    along = value(agent, np.asarray(path), np.tile(goal_xy, (len(path), 1)))
+    along = value(agent, states_at(goal, path), np.tile(goal, (len(path), 1)))
     return {"H1_modes": mode_stats(adv, toward, alpha, clip),
             "H1_value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, along)]}
 
@@ -137,19 +147,19 @@ def critic_gate(modes: dict, min_share: float = 0.9) -> dict:
 
 
 def critic_ranking(agent, s: np.ndarray, t: np.ndarray, toward: np.ndarray, path: list[np.ndarray],
-                   goal_xy: np.ndarray) -> dict:
+                   goal: np.ndarray) -> dict:
     """H1 under the agent's own subgoal critic (coghp-qd's V_d), the weights its subgoal head is trained with:
     per mode as for the value, V_d and the distance d (steps) along the path, and the gate."""
     alpha, clip, _ = awr_settings(agent.cfg)
 
     def ask(f, x: np.ndarray) -> np.ndarray:
-        goals = np.tile(goal_xy.astype(np.float32), (len(x), 1))
+        goals = np.tile(goal.astype(np.float32), (len(x), 1))
         with torch.no_grad():
             return f(torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(goals)).numpy()
 
     adv = ask(agent.subgoal_critic, t) - ask(agent.subgoal_critic, s) if len(s) else np.zeros(0)
     modes = mode_stats(adv, toward, alpha, clip)
-    pts = np.asarray(path)
+    pts = states_at(goal, path)
     return {"modes": modes, "gate": critic_gate(modes),
             "value_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, ask(agent.subgoal_critic, pts))],
             "distance_along_path": [(p.round(2).tolist(), float(v)) for p, v in zip(path, ask(agent.distance, pts))]}
@@ -218,24 +228,26 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
     info_task = maze.task_infos[task - 1]
     start_xy = np.asarray(maze.ij_to_xy(info_task["init_ij"]), float)
     goal_xy = np.asarray(maze.ij_to_xy(info_task["goal_ij"]), float)
+    template = np.asarray(reset_env(env, seed, dict(task_id=task))[1]["goal"], np.float32)
+    goal = states_at(template, goal_xy)[0]
     out: dict = {"run": str(run), "env": env_name, "step": int(payload["step"]), "task": task,
                  "point": point.tolist(), "radius": radius}
 
     # H1: the two modes of the relabelled targets at the point, and their advantages for the goal.
     s, t, toward = split_pairs(data, maze, point, goal_xy, radius, cfg.subgoal_steps)
     path = bfs_path(maze, start_xy, goal_xy)
-    out.update(value_ranking(agent, s, t, toward, path, goal_xy))
+    out.update(value_ranking(agent, s, t, toward, path, goal))
     alpha, clip, latent_dim = awr_settings(cfg)
     out["H1_reference"] = reference_ranking(maze, s, t, toward, path, goal_xy, mean_speed(data), cfg.discount,
                                             alpha, clip)
     if hasattr(agent, "subgoal_critic"):
-        out["H1_critic"] = critic_ranking(agent, s, t, toward, path, goal_xy)
+        out["H1_critic"] = critic_ranking(agent, s, t, toward, path, goal)
 
     # H2: the goal as the subgoal head sees it (e_g), and the mode z_1 points to for each goal.
-    here = point[None].astype(np.float32)
+    here = states_at(template, point)
     def e_g(cell):  # noqa: E306
-        return phi(agent, here, np.asarray([maze.ij_to_xy(cell)], np.float32))[0]
-    e_task = phi(agent, here, goal_xy[None].astype(np.float32))[0]
+        return phi(agent, here, states_at(template, maze.ij_to_xy(cell)))[0]
+    e_task = phi(agent, here, goal[None])[0]
     out["H2_cos_task_goal_vs"] = {f"{c}": cos(e_task, e_g(c)) for c in DEAD_END + WEST_COLUMN + CONTROLS}
     lat_t = phi(agent, s, t) if len(s) else np.zeros((0, latent_dim))
     m_toward = lat_t[toward].mean(0) if toward.any() else None
@@ -243,7 +255,7 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
 
     def z1(goal_xy_: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            res = agent.act(torch.as_tensor(here), torch.as_tensor(goal_xy_[None], dtype=torch.float32))
+            res = agent.act(torch.as_tensor(here), torch.as_tensor(states_at(template, goal_xy_)))
         return res["latents"][0, -1].numpy()
 
     def blend(z: np.ndarray) -> list[float] | None:
@@ -262,7 +274,7 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
     out["H3_task_z1_blend"] = blend(z1(goal_xy))
     with torch.no_grad():
         out["action_norm_at_point"] = float(agent.act(torch.as_tensor(here), torch.as_tensor(
-            goal_xy[None], dtype=torch.float32))["actions"].norm())
+            goal[None]))["actions"].norm())
 
     def act(ob, goal):
         with torch.no_grad():
@@ -322,7 +334,7 @@ def report(d: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP, coghp-qd or HIQL run on a point maze)")
+    p.add_argument("run", help="run directory or checkpoint.pt (a CoGHP, coghp-qd or HIQL run on a point or ant maze)")
     p.add_argument("--dataset-dir", default="data", help="where the run's dataset is")
     p.add_argument("--task", type=int, default=4, help="evaluation task whose start and goal are examined")
     p.add_argument("--point", type=float, nargs=2, default=(19.4, 18.0), help="the branch point x y")

@@ -375,3 +375,29 @@ def test_policy_node_recording_draws_the_ant_in_the_xy_plane(ant_policy, tiny_an
     np.testing.assert_allclose(goals[0][0][1], [[12.0, 4.0, 0.0]])
     for (_, got), out in zip(chains[0], outs, strict=True):
         np.testing.assert_allclose(got, [[*out.subgoals[1, :2], 0.0], [*out.subgoals[0, :2], 0.0]], atol=1e-6)
+
+
+def test_the_branch_diagnostic_reads_an_ant_run_with_the_ant_standing_at_each_point(ant_run, tiny_antmaze):
+    """On the ant the diagnostic's points and goals are the task's goal state moved to each x, y (29 values, the
+    pose kept), and its pairs are the dataset's own states."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from branch_diagnostic import diagnose, states_at
+
+    env = make_env(ANT)
+    template = reset_env(env, 0, dict(task_id=4))[1]["goal"]
+    env.close()
+    moved = states_at(template, [[1.0, 2.0], [3.0, 4.0]])
+    assert moved.shape == (2, OBS) and moved[:, :2].tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    np.testing.assert_array_equal(moved[:, 2:], np.tile(template[2:].astype(np.float32), (2, 1)))
+    d = diagnose(str(ant_run), str(tiny_antmaze), task=4, point=np.array([16.1, 20.4]), radius=50.0, episodes=0)
+    from coghp_core.data.dataset import load
+
+    n = len(load(ANT, tiny_antmaze)[1]["observations"])  # the transitions OGBench's loader makes of the file
+    modes = d["H1_modes"]
+    assert modes["toward"]["pairs"] + modes["away"]["pairs"] == n  # every state is within 50 of the point
+    path = [p for p, _ in d["H1_value_along_path"]]
+    assert path[0] == [16.0, 20.0] and path[-1] == [0.0, 20.0]  # task 4: the dead-end start to the west goal
+    assert d["H2_cos_task_goal_vs"]["(6, 1)"] == pytest.approx(1.0, abs=1e-5)  # the goal's cell is the task's goal
+    assert d["H2_cos_task_goal_vs"]["(6, 5)"] < 0.999  # another cell is another goal
