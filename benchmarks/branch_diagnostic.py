@@ -22,7 +22,7 @@ For a run whose subgoal weights come from a critic of its own beside the value (
 learned quasimetric distance d), H1 once more under that critic, with d along the path and issue 32's
 gate: the dead end ranks below the corridor and the corridor gets >= 90 % of the AWR weight.
 With --episodes N, success from the task's start to each goal of the fixed set (N episodes each);
-with --trace, where one episode of the task goes (x, y every 50 steps).
+with --trace N, where N episodes of the task go (x, y and the nearest decoded subgoal's x, y every 50 steps).
 On the ant the points of the path, the branch point and the goals are the task's goal state (the ant
 standing as OGBench's goals have it) moved to each x, y; the pairs are the dataset's own states.
 
@@ -191,16 +191,23 @@ def cos(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9))
 
 
-def trace_task(env, act, task: int, seed: int, every: int = 50) -> dict:
-    """One episode of the task from its own start: the agent's x, y every `every` steps, and the outcome."""
+def trace_task(env, agent, task: int, seed: int, every: int = 50) -> dict:
+    """One episode of the task from its own start: the agent's x, y and where its nearest decoded subgoal is
+    (None for an agent that decodes none) every `every` steps, and the outcome."""
     ob, info = reset_env(env, seed, dict(task_id=task))
-    goal, done, step, points = info["goal"], False, 0, [ob[:2].round(1).tolist()]
+    goal, done, step, points, subgoals = info["goal"], False, 0, [], []
     while not done:
-        ob, _, terminated, truncated, info = env.step(act(ob, goal))
-        done, step = terminated or truncated, step + 1
-        if step % every == 0 or done:
+        with torch.no_grad():
+            out = agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
+                            torch.as_tensor(goal[None], dtype=torch.float32))
+        if step % every == 0:
             points.append(ob[:2].round(1).tolist())
-    return {"seed": seed, "every": every, "xy": points, "steps": step, "success": bool(info["success"])}
+            subgoals.append(out["subgoals"][0, -1, :2].double().numpy().round(1).tolist() if "subgoals" in out else None)
+        ob, _, terminated, truncated, info = env.step(out["actions"][0].numpy())
+        done, step = terminated or truncated, step + 1
+    points.append(ob[:2].round(1).tolist())
+    return {"seed": seed, "every": every, "xy": points, "subgoal_xy": subgoals, "steps": step,
+            "success": bool(info["success"])}
 
 
 def success_from(env, act, start_ij, goal_ij, episodes: int, seed: int) -> float:
@@ -218,7 +225,7 @@ def success_from(env, act, start_ij, goal_ij, episodes: int, seed: int) -> float
 
 
 def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: float, episodes: int,
-             seed: int = 0, trace: bool = False) -> dict:
+             seed: int = 0, trace: int = 0) -> dict:
     payload = load_checkpoint(run)
     agent = build_agent(payload, with_optimizers=False)
     cfg, env_name = agent.cfg, payload["env_name"]
@@ -281,8 +288,7 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
             return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
                              torch.as_tensor(goal[None], dtype=torch.float32))["actions"][0].numpy()
 
-    if trace:
-        out["trace"] = trace_task(env, act, task, seed)
+    out["traces"] = [trace_task(env, agent, task, seed + e) for e in range(trace)]
     if episodes:
         out["success_from_task_start"] = {f"{c}": success_from(env, act, info_task["init_ij"], c, episodes, seed)
                                           for c in WEST_COLUMN + CONTROLS}
@@ -321,10 +327,10 @@ def report(d: dict) -> str:
         lines.append(f"H3  mode distance {d['H3_mode_distance']:.2f}, within-mode std {d['H3_within_mode_std']:.2f}; "
                      f"task z_1 blend {d['H3_task_z1_blend']}; "
                      f"action norm at the point {d['action_norm_at_point']:.3f}")
-    if "trace" in d:
-        tr = d["trace"]
-        lines.append(f"    task {d['task']} episode (seed {tr['seed']}), x y every {tr['every']} steps: "
-                     + " ".join(f"({x}, {y})" for x, y in tr["xy"])
+    for tr in d.get("traces", []):
+        lines.append(f"    task {d['task']} episode (seed {tr['seed']}), x y [nearest subgoal] every {tr['every']} steps: "
+                     + " ".join(f"({x}, {y})" + (f" [{s[0]}, {s[1]}]" if s else "")
+                                for (x, y), s in zip(tr["xy"], tr["subgoal_xy"] + [None]))
                      + f" -> {'success' if tr['success'] else 'failure'} after {tr['steps']} steps")
     if "success_from_task_start" in d:
         lines.append("    success from the task's start: " + ", ".join(
@@ -340,7 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--point", type=float, nargs=2, default=(19.4, 18.0), help="the branch point x y")
     p.add_argument("--radius", type=float, default=1.0, help="dataset states within this distance are the pairs")
     p.add_argument("--episodes", type=int, default=0, help="episodes per goal from the task's start (0: none)")
-    p.add_argument("--trace", action="store_true", help="also follow one episode of the task (temperature 0)")
+    p.add_argument("--trace", type=int, nargs="?", const=1, default=0, metavar="N",
+                   help="also follow N episodes of the task (seeds 0..N-1, temperature 0; N = 1 without a number)")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     args = p.parse_args(argv)
     d = diagnose(args.run, args.dataset_dir, args.task, np.asarray(args.point, float), args.radius, args.episodes,

@@ -129,13 +129,16 @@ def test_branch_diagnostic_reads_hiql_runs_and_follows_one_task_episode(tiny_poi
                           overrides={"actor_hidden_dims": [16], "value_hidden_dims": [16], "decoder_hidden_dims": [8],
                                      "batch_size": 16, "rep_dim": 4}, threads=1), show_progress=False)
     d = diagnose(str(run), str(tiny_pointmaze), task=4, point=np.array([19.4, 18.0]), radius=3.0, episodes=0,
-                 trace=True)
+                 trace=2)
     assert {m["pairs"] for m in d["H1_modes"].values()} != {0}
     assert len(d["H3_task_z1_blend"]) == 2  # HIQL's one latent z, written in the two modes
-    tr = d["trace"]
-    assert np.linalg.norm(np.subtract(tr["xy"][0], [16.0, 20.0])) < 1.0  # task 4 starts in cell (6, 5)
-    assert len(tr["xy"]) == 1 + -(-tr["steps"] // 50)  # the start, every 50 steps, and the last step
-    assert tr["success"] or tr["steps"] == 1000
+    assert [tr["seed"] for tr in d["traces"]] == [0, 1]
+    for tr in d["traces"]:
+        assert np.linalg.norm(np.subtract(tr["xy"][0], [16.0, 20.0])) < 1.0  # task 4 starts in cell (6, 5)
+        assert len(tr["xy"]) == 1 + -(-tr["steps"] // 50)  # the start, every 50 steps, and the last step
+        assert len(tr["subgoal_xy"]) == len(tr["xy"]) - 1 and all(len(sg) == 2 for sg in tr["subgoal_xy"])
+        assert tr["success"] or tr["steps"] == 1000
+    assert d["traces"][0]["xy"] != d["traces"][1]["xy"]  # two seeds, two start noises
 
 
 def test_critic_gate_needs_the_ranking_and_the_corridors_share_of_the_weight():
