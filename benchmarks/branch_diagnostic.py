@@ -202,7 +202,8 @@ def trace_task(env, agent, task: int, seed: int, every: int = 50) -> dict:
                             torch.as_tensor(goal[None], dtype=torch.float32))
         if step % every == 0:
             points.append(ob[:2].round(1).tolist())
-            subgoals.append(out["subgoals"][0, -1, :2].double().numpy().round(1).tolist() if "subgoals" in out else None)
+            near = out["subgoals"][0, -1, :2].double().numpy().round(1).tolist() if "subgoals" in out else None
+            subgoals.append(near)
         ob, _, terminated, truncated, info = env.step(out["actions"][0].numpy())
         done, step = terminated or truncated, step + 1
     points.append(ob[:2].round(1).tolist())
@@ -328,7 +329,8 @@ def report(d: dict) -> str:
                      f"task z_1 blend {d['H3_task_z1_blend']}; "
                      f"action norm at the point {d['action_norm_at_point']:.3f}")
     for tr in d.get("traces", []):
-        lines.append(f"    task {d['task']} episode (seed {tr['seed']}), x y [nearest subgoal] every {tr['every']} steps: "
+        lines.append(f"    task {d['task']} episode (seed {tr['seed']}), "
+                     f"x y [nearest subgoal] every {tr['every']} steps: "
                      + " ".join(f"({x}, {y})" + (f" [{s[0]}, {s[1]}]" if s else "")
                                 for (x, y), s in zip(tr["xy"], tr["subgoal_xy"] + [None]))
                      + f" -> {'success' if tr['success'] else 'failure'} after {tr['steps']} steps")
