@@ -191,15 +191,20 @@ def cos(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-9))
 
 
+def act_once(agent, ob: np.ndarray, goal: np.ndarray) -> dict:
+    """The agent's output (actions, and subgoals where it decodes them) for one observation and goal."""
+    with torch.no_grad():
+        return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
+                         torch.as_tensor(goal[None], dtype=torch.float32))
+
+
 def trace_task(env, agent, task: int, seed: int, every: int = 50) -> dict:
     """One episode of the task from its own start: the agent's x, y and where its nearest decoded subgoal is
     (None for an agent that decodes none) every `every` steps, and the outcome."""
     ob, info = reset_env(env, seed, dict(task_id=task))
     goal, done, step, points, subgoals = info["goal"], False, 0, [], []
     while not done:
-        with torch.no_grad():
-            out = agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
-                            torch.as_tensor(goal[None], dtype=torch.float32))
+        out = act_once(agent, ob, goal)
         if step % every == 0:
             points.append(ob[:2].round(1).tolist())
             near = out["subgoals"][0, -1, :2].double().numpy().round(1).tolist() if "subgoals" in out else None
@@ -285,9 +290,7 @@ def diagnose(run: str, dataset_dir: str, task: int, point: np.ndarray, radius: f
             goal[None]))["actions"].norm())
 
     def act(ob, goal):
-        with torch.no_grad():
-            return agent.act(torch.as_tensor(ob[None], dtype=torch.float32),
-                             torch.as_tensor(goal[None], dtype=torch.float32))["actions"][0].numpy()
+        return act_once(agent, ob, goal)["actions"][0].numpy()
 
     out["traces"] = [trace_task(env, agent, task, seed + e) for e in range(trace)]
     if episodes:
